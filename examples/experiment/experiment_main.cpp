@@ -42,7 +42,10 @@ method for every seed, evaluation, and a Table-1-shaped summary.
   --seeds N          training seeds per method and task (default 3)
   --rollouts N       evaluation rollouts per seed (default 50)
   --lam-steps N --policy-steps N --idm-steps N --hidden N --latent-dim N   override the scale's values
-  --data-root DIR    data cache (default runs/data/<scale>)
+  --data-root DIR    data cache (default runs/data/<scale>, or runs/data/<scale>-labeled-R-P-M
+                     with --labeled-mix)
+  --labeled-mix R,P,M  behaviour fractions of D_labeled: random, play, medium (default 0.3,0.4,0.3;
+                     never expert), e.g. 0.5,0.5,0 for task-agnostic data only
   --threads N        parallel training jobs (default: all cores)
   --ablation         run the ablations instead (quantisation x joint training, latent size,
                      labelled-set size) on the manipulation tasks unless --tasks is given
@@ -144,7 +147,7 @@ double stderr_of(const std::vector<double>& v) {
 
 int main(int argc, char** argv) {
   clam::cli::Options opt({"out", "scale", "tasks", "methods", "seeds", "rollouts", "data-root", "threads", "lam-steps", "policy-steps",
-                          "idm-steps", "hidden", "latent-dim"},
+                          "idm-steps", "hidden", "latent-dim", "labeled-mix"},
                          {"ablation", "quiet", "list", "help"});
   try {
     opt.parse(argc, argv);
@@ -164,7 +167,26 @@ int main(int argc, char** argv) {
     const bool ablation = opt.flag("ablation");
     const bool quiet = opt.flag("quiet");
     const fs::path out = opt.str("out", ablation ? "runs/ablation" : "runs/experiment");
-    const fs::path data_root = opt.str("data-root", "runs/data/" + scale_name);
+    std::string data_suffix;
+    if (opt.has("labeled-mix")) {
+      const auto f = split(opt.str("labeled-mix"));
+      if (f.size() != 3) throw clam::cli::UsageError("--labeled-mix: expected three fractions R,P,M, got '" + opt.str("labeled-mix") + "'");
+      double v[3];
+      for (int k = 0; k < 3; ++k) {
+        std::size_t used = 0;
+        try {
+          v[k] = std::stod(f[static_cast<std::size_t>(k)], &used);
+        } catch (const std::exception&) {
+          used = 0;
+        }
+        if (used != f[static_cast<std::size_t>(k)].size() || !(v[k] >= 0.0 && v[k] <= 1.0))
+          throw clam::cli::UsageError("--labeled-mix: '" + f[static_cast<std::size_t>(k)] + "' is not a fraction in [0, 1]");
+      }
+      if (v[0] + v[1] + v[2] <= 0.0) throw clam::cli::UsageError("--labeled-mix: the fractions sum to 0");
+      scale.data.labeled_mix = {v[0], v[1], v[2], 0.0};
+      data_suffix = "-labeled-" + f[0] + "-" + f[1] + "-" + f[2];
+    }
+    const fs::path data_root = opt.str("data-root", "runs/data/" + scale_name + data_suffix);
     const int seeds = static_cast<int>(opt.integer("seeds", 3, 1, 100));
     const int rollouts = static_cast<int>(opt.integer("rollouts", 50, 1, 100000));
     const int threads = static_cast<int>(opt.integer("threads", std::max(1u, std::thread::hardware_concurrency()), 1, 256));
@@ -243,11 +265,14 @@ int main(int argc, char** argv) {
         c.sizes.latent_dim = z;
         add("latent dimension", "z=" + std::to_string(z), c, 1.0);
       }
-      for (double f : {0.2, 0.5, 1.0}) {
-        auto c = mc;
-        c.method = "clam-mlp";
-        add("labelled set size", std::to_string(int(f * 100 + 0.5)) + "% labelled", c, f);
-      }
+      // VPT alongside: the paper's claim is that it "can only scale with the limited amount of
+      // labeled data" while CLAM's IDM learns from the unlabelled corpus.
+      for (const char* m : {"clam-mlp", "vpt"})
+        for (double f : {0.1, 0.3, 1.0}) {
+          auto c = mc;
+          c.method = m;
+          add("labelled set size", display(m) + " " + std::to_string(int(f * 100 + 0.5)) + "% labelled", c, f);
+        }
     }
 
     std::fprintf(stderr, "running %zu jobs (%zu tasks x %d seeds) on %d threads, %d rollouts each\n", jobs.size(), tasks.size(), seeds, threads,

@@ -13,4 +13,7 @@ head -c 8 "$work/out/chart.png" | od -An -tx1 | grep -q "89 50 4e 47"
 "$exe" --tasks reach-block --methods bc --seeds 1 --rollouts 2 --policy-steps 20 --hidden 16 --out "$work/out2" --data-root "$work/data" \
   > "$work/second.txt" 2>&1
 grep -q "(cached)" "$work/second.txt"
+# A malformed option is refused with a message naming it, before any work.
+if "$exe" --labeled-mix 0.5,x,0 --tasks reach-block --out "$work/out3" > "$work/bad.txt" 2>&1; then exit 1; fi
+grep -q "labeled-mix: 'x' is not a fraction" "$work/bad.txt"
 echo "experiment_tiny_end_to_end: OK"

@@ -5,8 +5,8 @@
 //   clam-mlp-nojt   continuous latent, decoder trained afterwards on the frozen IDM (ablation)
 //   vq-jt           vector-quantised latent + joint training (ablation)
 //   lapo            vector-quantised latent, decoder trained afterwards (LAPO-style)
-//   lapa            VQ LAM pretraining; the IDM's last layer becomes an action head fine-tuned on
-//                   D_labeled; it labels D_expert with actions; BC on them
+//   lapa            VQ LAM pretraining; a policy pretrained on its latents of all action-free data
+//                   gets a fresh action head and is fine-tuned on D_labeled (BC, better initialised)
 //   vpt             supervised IDM on D_labeled labels D_expert with actions; BC on them
 //   dynamo          encoder pretrained on D_unlabeled by next-embedding prediction; BC head on
 //                   frozen embeddings of D_labeled
@@ -37,14 +37,14 @@ namespace clam {
 
 struct MethodInfo {
   std::string name, description;
-  bool latent;  // has a latent action model
+  bool latent;  // its result includes a latent action model (TrainedPolicy::save_model)
 };
 inline const std::vector<MethodInfo>& method_list() {
   static const std::vector<MethodInfo> m = {
       {"bc", "BC on the labelled (non-expert) set only (BC-AL)", false},
       {"vpt", "supervised IDM on D_labeled labels the expert set; BC", false},
       {"lapo", "VQ latent actions, decoder trained afterwards (no joint training)", true},
-      {"lapa", "VQ LAM pretraining, IDM head replaced by an action head fine-tuned on D_labeled; labels expert; BC", false},
+      {"lapa", "VQ LAM pretraining, latent policy pretraining, action head fine-tuned on D_labeled", false},
       {"dynamo", "encoder pretrained by next-embedding prediction; BC on frozen embeddings of D_labeled", false},
       {"clam-mlp", "continuous latent actions + joint action-decoder training (CLAM)", true},
       {"clam-mlp-nojt", "continuous latent actions, decoder trained afterwards", true},
@@ -65,8 +65,8 @@ struct MethodConfig {
   std::string method = "clam-mlp";
   MlpSizes sizes;                      // obs_dim / act_dim are taken from the data
   std::int64_t lam_steps = 5000;       // stage 1 (N_C); also DynaMo pretraining
-  std::int64_t idm_steps = 3000;       // VPT's supervised IDM, LAPA's fine-tuning
-  std::int64_t policy_steps = 3000;    // stage 2 latent policy and every BC policy
+  std::int64_t idm_steps = 3000;       // VPT's supervised IDM
+  std::int64_t policy_steps = 3000;    // stage 2 latent policy, every BC policy, LAPA's two policy phases
   Index batch_size = 128;
   Index decoder_every = 2;             // K
   double beta = 1.0;
@@ -460,27 +460,32 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
       return out;
     };
     if (m == "lapa") {
-      // Replace the IDM's last layer by an action head; fine-tune end-to-end on D_labeled.
-      auto head_cfg = lam.idm().net().config();
-      head_cfg.out = s.act_dim;
-      head_cfg.output = s.tanh_actions ? OutputActivation::tanh : OutputActivation::none;
-      Network<Net> idm(head_cfg, cfg.seed * 1000 + 41);
-      const std::string last = std::to_string(2 * (lam.idm().net().depth() - 1)) + ".";
-      for (const auto& ent : idm.params().entries()) {
-        if (ent.name.rfind(last, 0) == 0) continue;  // the new head keeps its fresh initialisation
-        const auto* se = lam.idm().params().find(ent.name);
-        std::copy(lam.idm().params().values() + se->offset, lam.idm().params().values() + se->offset + se->size(),
-                  idm.params().values() + ent.offset);
+      // LAPA as the paper runs it (and as Ye et al. 2024 define it): latent pretraining of a policy
+      // o_t -> z_t on the LAM's latents of all action-free data, then its last layer is replaced by
+      // an action head and the whole policy is fine-tuned on D_labeled. It never labels the expert
+      // set with actions: "similar to BC with a better initialisation" (paper, Finding 3).
+      MlpSizes s1 = s;
+      s1.chunk = 1;
+      const auto au = annotate(lam, unl), ae = annotate(lam, exp);
+      Mat<F> obs(s.obs_dim, au.observations.cols() + ae.observations.cols());
+      Mat<F> lat(lam.latent_dim(), obs.cols());
+      obs << au.observations, ae.observations;
+      lat << au.latents, ae.latents;
+      Network<Net> latent_pol(mlp_policy_config<F>(s1, lam.latent_dim()), cfg.seed * 1000 + 41);
+      SupervisedTrainer<Net>(latent_pol, supervised_cfg(cfg, cfg.policy_steps, m + "/latent-pretrain", 41)).fit(obs, lat);
+      Network<Net> pol(mlp_policy_config<F>(s1, s.act_dim), cfg.seed * 1000 + 42);
+      const std::string last = std::to_string(2 * (latent_pol.net().depth() - 1)) + ".";
+      for (const auto& ent : pol.params().entries()) {
+        if (ent.name.rfind(last, 0) == 0) continue;  // the new action head keeps its fresh initialisation
+        const auto* se = latent_pol.params().find(ent.name);
+        std::copy(latent_pol.params().values() + se->offset, latent_pol.params().values() + se->offset + se->size(),
+                  pol.params().values() + ent.offset);
       }
-      Mat<F> w, a;
-      transitions(lab, s.context, w, nullptr, &a);
-      SupervisedTrainer<Net>(idm, supervised_cfg(cfg, cfg.idm_steps, m + "/finetune", 41)).fit(w, a);
-      auto idm_predict = [&](const Mat<F>& win) { return predict(idm, win); };
-      report.holdout_actions = score_actions(data.labeled_holdout, on, an, s.context, idm_predict);
-      report.expert_actions = score_actions(data.expert, on, an, s.context, idm_predict);
-      Mat<F> ew, eo;
-      transitions(exp, s.context, ew, &eo, nullptr);
-      return bc_policy(cfg, s, eo, predict(idm, ew), on, an, m, report);
+      Mat<F> w, o, a;
+      transitions(lab, 0, w, &o, &a);
+      SupervisedTrainer<Net>(pol, supervised_cfg(cfg, cfg.policy_steps, m + "/finetune", 42)).fit(o, a);
+      typename RuntimePolicy<Net>::Spec spec{s.obs_dim, s.act_dim, s.act_dim, 1, false, !s.tanh_actions};
+      return wrap(std::make_unique<RuntimePolicy<Net>>(spec, on, an, std::move(pol)), report);
     }
     report.holdout_actions = score_actions(data.labeled_holdout, on, an, s.context, decode_predict);
     report.expert_actions = score_actions(data.expert, on, an, s.context, decode_predict);
