@@ -6,7 +6,10 @@
 //    12 bytes per element moved, as STREAM does; write-allocate traffic not counted);
 //  - read bandwidth of a working set that stays in cache between calls (a float sum over a
 //    buffer of S bytes, repeated), for S = 1.5, 4, 16 and 24 MB: the ceiling for cases whose
-//    data fits in the caches (act() reads the same weights every call).
+//    data fits in the caches (act() reads the same weights every call);
+//  - the timing tail of the machine itself: a fixed, allocation-free sum over 1.37 MB (the
+//    weights act_controller reads per call), timed call by call as the act_* cases are. Its
+//    p99 / median is what the OS and the hypervisor add to any call of that size.
 // Output: one `key,threads,value` line per figure (GFLOP/s, GB/s; read_gbs_<bytes>), best of
 // several repeats.
 //   bench_machine [--threads 1 2] [--n 2048]
@@ -133,6 +136,20 @@ int main(int argc, char** argv) {
         const Eigen::Map<const Eigen::ArrayXf> buf(pb, ne);
         const double sr = best_seconds([&] { total += buf.sum(); }, 20, 0.2);
         std::printf("read_gbs_%ld,%d,%.1f\n", bytes, t, double(ne) * 4.0 / sr * 1e-9);
+        if (total == 1.2345f) std::printf("#\n");
+      }
+      if (t == 1) {
+        const Eigen::Map<const Eigen::ArrayXf> buf(pb, 1370000 / 4);
+        float total = 0;
+        for (int k = 0; k < 2000; ++k) total += buf.sum();
+        std::vector<double> us(20000);
+        for (double& u : us) {
+          const auto t0 = Clock::now();
+          total += buf.sum();
+          u = std::chrono::duration<double, std::micro>(Clock::now() - t0).count();
+        }
+        std::sort(us.begin(), us.end());
+        std::printf("tail_median_us,1,%.2f\ntail_p99_us,1,%.2f\n", us[us.size() / 2], us[us.size() * 99 / 100]);
         if (total == 1.2345f) std::printf("#\n");
       }
     }

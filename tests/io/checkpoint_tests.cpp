@@ -442,6 +442,20 @@ TEST_CASE("specific errors: wrong shape, wrong dtype, wrong version, missing ten
     CHECK(unchanged(other.params(), snap));
     CHECK(optimizer_bytes(o) == before);
   }
+  SUBCASE("a destination buffer that disagrees with the requested shape is refused, not overrun") {
+    Checkpoint ck;
+    const std::vector<float> six(6, 1.0f);
+    ck.put<float>("t", six.data(), {2, 3});
+    std::vector<float> small(4, 0.0f);
+    CHECK_THROWS_AS(ck.get<float>("t", std::span<float>(small), {2, 3}), ShapeError);
+    CHECK(small == std::vector<float>(4, 0.0f));
+  }
+  SUBCASE("optimizer state of another dtype is refused even when saved before the first step") {
+    Checkpoint ck;
+    AdamW<double>().save(ck, "opt.");
+    AdamW<float> of;
+    CHECK_THROWS_AS(of.load(ck, "opt.", src.net.params()), CheckpointError);
+  }
   SUBCASE("optimizer state of the wrong size") {
     Network<Linear<float>> big(Linear<float>::Config{20, 2}, 1);
     AdamW<float> o;

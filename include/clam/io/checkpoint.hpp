@@ -119,6 +119,9 @@ class Checkpoint {
     if (r.shape != expect_shape)
       throw CheckpointError(where() + ": tensor '" + name + "' has shape " + shape_str(r.shape) + ", expected " +
                             shape_str(expect_shape));
+    if (r.bytes.size() != out.size_bytes())  // the caller's buffer disagrees with the shape it asked for
+      throw ShapeError("Checkpoint::get('" + name + "'): destination holds " + std::to_string(out.size()) + " elements, shape " +
+                       shape_str(expect_shape) + " has " + std::to_string(r.bytes.size() / sizeof(T)));
     std::memcpy(out.data(), r.bytes.data(), r.bytes.size());
   }
   template <class T>

@@ -145,6 +145,8 @@ class AdamBase {
   void load(const Checkpoint& ck, const std::string& prefix, const ParameterSet<T>& p) {
     const auto t = ck.get_scalar<std::int64_t>(prefix + "t");
     if (ck.record(prefix + "m").numel() == 0 && ck.record(prefix + "v").numel() == 0) {  // saved before its first step
+      ck.get<T>(prefix + "m", std::span<T>(), {0});  // still checks the dtype (a double optimizer into a float one)
+      ck.get<T>(prefix + "v", std::span<T>(), {0});
       m_.clear();
       v_.clear();
       t_ = t;
