@@ -1,26 +1,12 @@
 // The run-time policy: a trained policy saved and loaded acts bitwise identically, act() never
 // touches the heap, actions stay within their bounds, and bad checkpoints raise named errors.
+#include "support/noalloc.hpp"  // first: it sets up Eigen's allocation guard
+
 #include <clam/control/runtime_policy.hpp>
 #include <clam/models/mlp_variant.hpp>
 #include <doctest/doctest.h>
 
-#include <atomic>
-#include <cstdlib>
 #include <filesystem>
-#include <new>
-
-// Counting allocator for this test executable only.
-static std::atomic<long> g_allocations{0};
-void* operator new(std::size_t n) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(n ? n : 1)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t n) { return operator new(n); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 using namespace clam;
 using Net = MlpNet<float>;
@@ -65,12 +51,16 @@ TEST_CASE("act() allocates nothing after construction") {
     auto p = make_policy(4, chunk);
     std::vector<float> o(11, 0.5f), a(3);
     p.act(o, a);
-    const long before = g_allocations.load();
-    for (int k = 0; k < 1000; ++k) {
-      o[k % 11] += 0.01f;
-      p.act(o, a);
-    }
-    CHECK(g_allocations.load() - before == 0);
+    const noalloc::Counts c = noalloc::guarded([&] {
+      for (int k = 0; k < 1000; ++k) {
+        o[k % 11] += 0.01f;
+        p.act(o, a);
+      }
+    });
+    INFO("chunk " << chunk);
+    CHECK(c.news == 0);
+    CHECK(c.mallocs == 0);
+    CHECK(c.eigen == 0);
   }
 }
 

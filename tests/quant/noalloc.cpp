@@ -1,83 +1,25 @@
-// Quantizer inference allocates nothing after warm-up. Like tests/core/noalloc.cpp, this
-// executable replaces the global operator new / delete with counting versions (std::vector) and
-// builds Eigen with EIGEN_RUNTIME_NO_MALLOC and an eigen_assert that records instead of aborting,
-// so an Eigen heap allocation in the guarded region is reported even in Release builds.
-#include <atomic>
-#include <cstdio>
-#include <cstdlib>
-#include <cstring>
-#include <new>
-
-namespace noalloc {
-std::atomic<bool> counting{false};
-std::atomic<long> news{0}, eigen_mallocs{0};
-inline void eigen_assert_failed(const char* cond, const char* file, int line) {
-  if (counting.load() && std::strstr(cond, "heap allocation is forbidden") != nullptr) {
-    ++eigen_mallocs;
-    return;
-  }
-  std::fprintf(stderr, "Eigen assertion failed: %s (%s:%d)\n", cond, file, line);
-  std::abort();
-}
-}  // namespace noalloc
-
-#define EIGEN_RUNTIME_NO_MALLOC
-#define eigen_assert(x)                                                                \
-  do {                                                                                 \
-    if (!static_cast<bool>(x)) ::noalloc::eigen_assert_failed(#x, __FILE__, __LINE__); \
-  } while (false)
+// Quantizer inference allocates nothing after warm-up: operator new, malloc and Eigen's own
+// allocation guard are all counted (tests/support/noalloc.hpp, self-tested in tests/core/noalloc.cpp).
+#include "support/noalloc.hpp"  // first: it sets up Eigen's allocation guard
 
 #include <clam/clam.hpp>
 #include <clam/quant/fsq.hpp>
 #include <clam/quant/vector_quantizer.hpp>
 #include <doctest/doctest.h>
 
-void* operator new(std::size_t n) {
-  if (noalloc::counting.load(std::memory_order_relaxed)) ++noalloc::news;
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t n) { return ::operator new(n); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-
 using namespace clam;
 
 namespace {
 template <class F>
 void expect_no_allocation(const char* what, F&& f) {
-  noalloc::news = 0;
-  noalloc::eigen_mallocs = 0;
-  Eigen::internal::set_is_malloc_allowed(false);
-  noalloc::counting = true;
-  f();
-  noalloc::counting = false;
-  Eigen::internal::set_is_malloc_allowed(true);
-  std::printf("noalloc %-50s new %ld  eigen %ld\n", what, noalloc::news.load(), noalloc::eigen_mallocs.load());
+  const noalloc::Counts c = noalloc::guarded(f);
+  std::printf("noalloc %-50s new %ld  malloc %ld  eigen %ld\n", what, c.news, c.mallocs, c.eigen);
   INFO(what);
-  CHECK(noalloc::news.load() == 0);
-  CHECK(noalloc::eigen_mallocs.load() == 0);
+  CHECK(c.news == 0);
+  CHECK(c.mallocs == 0);
+  CHECK(c.eigen == 0);
 }
 }  // namespace
-
-TEST_CASE("the counters see allocations (self-test)") {
-  noalloc::news = 0;
-  noalloc::eigen_mallocs = 0;
-  Eigen::internal::set_is_malloc_allowed(false);
-  noalloc::counting = true;
-  {
-    auto* v = new std::vector<int>(100);
-    delete v;
-    Mat<float> m(50, 50);
-    m.setZero();
-  }
-  noalloc::counting = false;
-  Eigen::internal::set_is_malloc_allowed(true);
-  CHECK(noalloc::news.load() >= 1);  // the compiler may elide the outer new / delete pair
-  CHECK(noalloc::eigen_mallocs.load() >= 1);
-}
 
 TEST_CASE("VectorQuantizer<float> and Fsq<float> inference allocate nothing after warm-up") {
   for (bool cosine : {false, true}) {
