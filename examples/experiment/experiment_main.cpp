@@ -325,9 +325,10 @@ int main(int argc, char** argv) {
         csv << (ablation ? "\"" + j.group + "\"," : "") << j.variant << ',' << j.task << ',' << j.seed << ',' << metric(j.task) << ','
             << j.score << '\n';
       std::ofstream dec(out / "decoding.csv");
-      dec << "method,task,seed,expert_r2,expert_mse,mean_return,success_rate,train_eval_seconds\n";
+      dec << "method,task,seed,expert_r2,expert_r2_weighted,expert_mse,mean_return,success_rate,train_eval_seconds\n";
       for (const auto& j : jobs)
-        dec << j.variant << ',' << j.task << ',' << j.seed << ',' << (j.expert ? j.expert->r2 : NAN) << ',' << (j.expert ? j.expert->mse : NAN)
+        dec << j.variant << ',' << j.task << ',' << j.seed << ',' << (j.expert ? j.expert->r2 : NAN) << ','
+            << (j.expert ? j.expert->r2_weighted : NAN) << ',' << (j.expert ? j.expert->mse : NAN)
             << ',' << j.mean_return << ',' << j.success << ',' << j.seconds << '\n';
     }
     std::ostringstream table;

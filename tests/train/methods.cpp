@@ -76,3 +76,16 @@ TEST_CASE("clam-annotate's loader rebuilds the model that clam-train saved") {
   CHECK(a.rows() == 3);
   std::filesystem::remove(path);
 }
+
+TEST_CASE("regression_score: uniform and variance-weighted R^2 against hand-computed values") {
+  Mat<double> target(2, 4), pred(2, 4);
+  target << 0, 1, 2, 3,  //
+      1, 1, 1, 1.001;    // a dimension that barely varies (SST 7.5e-7)
+  pred << 0, 1, 2, 4,    // SSE 1, SST 5: R^2 0.8
+      1, 1, 1, 1;        // SSE 1e-6: R^2 -1/3
+  const auto s = regression_score(pred, target);
+  CHECK(s.r2 == doctest::Approx((0.8 + (1.0 - 1e-6 / 7.5e-7)) / 2).epsilon(1e-9));
+  CHECK(s.r2_weighted == doctest::Approx(1.0 - (1.0 + 1e-6) / (5.0 + 7.5e-7)).epsilon(1e-9));
+  CHECK(s.mse == doctest::Approx((1.0 + 1e-6) / 8).epsilon(1e-9));
+  CHECK_THROWS_AS(regression_score(pred, Mat<double>(2, 3)), ShapeError);
+}
