@@ -24,7 +24,7 @@ Trains a method on three data sets in the .npy layout of docs/data-format.md and
   OUT/loss*.csv     loss curves
 
 options (also as "key = value" lines in --config FILE):
-  --method NAME          clam-mlp (default), clam-mlp-nojt, vq-jt, lapo, lapa, vpt, dynamo, bc, bc-expert
+  --method NAME          clam-mlp (default), clam-transformer, clam-mlp-nojt, vq-jt, lapo, lapa, vpt, dynamo, bc, bc-expert
   --lam-steps N          stage-1 updates N_C (default 5000)
   --policy-steps N       stage-2 / BC updates (default 3000)
   --idm-steps N          VPT IDM / LAPA fine-tuning updates (default 3000)

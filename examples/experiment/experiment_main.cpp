@@ -38,7 +38,8 @@ method for every seed, evaluation, and a Table-1-shaped summary.
   --out DIR          output directory (default runs/experiment)
   --scale S          small (default: minutes on 2 cores) or paper (the paper's data and network sizes)
   --tasks LIST       comma-separated tasks (default: all; see --list)
-  --methods LIST     comma-separated methods (default: bc,lapo,lapa,dynamo,vpt,clam-mlp,bc-expert)
+  --methods LIST     comma-separated methods (default: bc,lapo,lapa,dynamo,vpt,clam-mlp,bc-expert;
+                     also clam-transformer, clam-mlp-nojt, vq-jt; see --list)
   --seeds N          training seeds per method and task (default 3)
   --rollouts N       evaluation rollouts per seed (default 50)
   --lam-steps N --policy-steps N --idm-steps N --hidden N --latent-dim N   override the scale's values
@@ -57,8 +58,10 @@ Outputs in --out: results.csv (method,task,seed,metric,score), decoding.csv, tab
 
 std::string display(const std::string& m) {
   static const std::map<std::string, std::string> names = {
-      {"bc", "BC-AL"},        {"lapo", "LAPO"},         {"lapa", "LAPA"},       {"dynamo", "DynaMo"},       {"vpt", "VPT"},
-      {"clam-mlp", "MLP-CLAM"}, {"bc-expert", "BC-Expert"}, {"clam-mlp-nojt", "Cont/noJT"}, {"vq-jt", "Disc/JT"}};
+      {"bc", "BC-AL"},          {"lapo", "LAPO"},           {"lapa", "LAPA"},
+      {"dynamo", "DynaMo"},     {"vpt", "VPT"},             {"clam-mlp", "MLP-CLAM"},
+      {"clam-transformer", "Transformer-CLAM"},             {"bc-expert", "BC-Expert"},
+      {"clam-mlp-nojt", "Cont/noJT"},                       {"vq-jt", "Disc/JT"}};
   auto it = names.find(m);
   return it == names.end() ? m : it->second;
 }
@@ -88,6 +91,12 @@ Scale make_scale(const std::string& name) {
     m.sizes.policy_hidden = {256, 256};
     m.sizes.latent_dim = 16;
     m.sizes.context = 1;
+    // clam-transformer at this scale: 2 + 2 layers of width 64 (the paper's 256 / 2048 / 3 + 3
+    // is the paper scale).
+    m.transformer.dim = 64;
+    m.transformer.heads = 4;
+    m.transformer.ff_dim = 256;
+    m.transformer.encoder_layers = m.transformer.decoder_layers = 2;
     m.lam_steps = 3000;
     m.idm_steps = m.policy_steps = 2000;
     m.batch_size = 128;

@@ -25,6 +25,11 @@ MethodConfig small(const std::string& m, std::int64_t lam_steps = 300) {
   c.sizes.decoder_embedding = c.sizes.policy_embedding = 64;
   c.sizes.decoder_hidden = {64};
   c.sizes.policy_hidden = {64};
+  c.transformer.dim = 32;
+  c.transformer.heads = 4;
+  c.transformer.ff_dim = 64;
+  c.transformer.encoder_layers = c.transformer.decoder_layers = 1;
+  c.transformer.dropout = 0.0;
   c.lam_steps = lam_steps;
   c.idm_steps = c.policy_steps = 200;
   c.batch_size = 64;

@@ -2,6 +2,7 @@
 // Every method of the paper's comparison, reachable by name, built from the same MLP components
 // (IDM, FDM, action decoder, policy) so that differences come from the method, not the parts:
 //   clam-mlp        continuous latent + joint decoder training (the paper's method)
+//   clam-transformer  the same with Transformer IDM and FDM over the window's frames
 //   clam-mlp-nojt   continuous latent, decoder trained afterwards on the frozen IDM (ablation)
 //   vq-jt           vector-quantised latent + joint training (ablation)
 //   lapo            vector-quantised latent, decoder trained afterwards (LAPO-style)
@@ -24,6 +25,7 @@
 #include "../data/normalizer.hpp"
 #include "../data/trajectory_dataset.hpp"
 #include "../models/mlp_variant.hpp"
+#include "../models/transformer_variant.hpp"
 #include "../nn/sequential.hpp"
 #include "../quant/continuous.hpp"
 #include "../quant/vector_quantizer.hpp"
@@ -47,6 +49,7 @@ inline const std::vector<MethodInfo>& method_list() {
       {"lapa", "VQ LAM pretraining, latent policy pretraining, action head fine-tuned on D_labeled", false},
       {"dynamo", "encoder pretrained by next-embedding prediction; BC on frozen embeddings of D_labeled", false},
       {"clam-mlp", "continuous latent actions + joint action-decoder training (CLAM)", true},
+      {"clam-transformer", "CLAM with Transformer IDM and FDM (frames as tokens); MLP decoder and policy", false},
       {"clam-mlp-nojt", "continuous latent actions, decoder trained afterwards", true},
       {"vq-jt", "VQ latent actions + joint action-decoder training", true},
       {"bc-expert", "privileged BC on the expert set with its true actions", false},
@@ -64,6 +67,9 @@ inline const MethodInfo& method_info(const std::string& name) {
 struct MethodConfig {
   std::string method = "clam-mlp";
   MlpSizes sizes;                      // obs_dim / act_dim are taken from the data
+  // clam-transformer: model dim, heads, feed-forward, layers, dropout (paper defaults). Its
+  // obs / act / context / latent sizes, action decoder and latent policy come from `sizes`.
+  TransformerSizes transformer;
   std::int64_t lam_steps = 5000;       // stage 1 (N_C); also DynaMo pretraining
   std::int64_t idm_steps = 3000;       // VPT's supervised IDM
   std::int64_t policy_steps = 3000;    // stage 2 latent policy, every BC policy, LAPA's two policy phases
@@ -423,7 +429,7 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
   const auto lab = normalized(*data.labeled, on, &an);
   const auto exp = normalized(data.expert->without_actions(), on, nullptr);
   const bool vq = m == "lapo" || m == "vq-jt" || m == "lapa";
-  const bool joint = m == "clam-mlp" || m == "vq-jt";
+  const bool joint = m == "clam-mlp" || m == "vq-jt" || m == "clam-transformer";
 
   auto stage1_cfg = [&]<class Trainer>(Trainer*) {
     typename Trainer::Config c;
@@ -439,9 +445,9 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
     c.log = cfg.log;
     return c;
   };
-  auto run_latent = [&]<template <class> class Q>(const typename Q<F>::Config& qc) -> TrainedPolicy {
-    using Lam = MlpLatentActionModel<F, Q>;
-    auto lam_ptr = std::make_shared<Lam>(mlp_lam_config<F, Q>(s, qc), cfg.seed);
+  auto run_latent = [&]<template <class> class Q, class Lam>(const typename Q<F>::Config& qc,
+                                                             const typename Lam::Config& lam_cfg) -> TrainedPolicy {
+    auto lam_ptr = std::make_shared<Lam>(lam_cfg, cfg.seed);
     Lam& lam = *lam_ptr;
     using Trainer = Stage1Trainer<Lam>;
     Trainer tr(lam, unl, lab, stage1_cfg((Trainer*)nullptr));
@@ -496,8 +502,10 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
         .fit(ann.observations, chunk_targets(ann.latents, ann.windows, s.chunk));
     typename RuntimePolicy<Net, Net>::Spec spec{s.obs_dim, s.act_dim, lam.latent_dim(), s.chunk, false, !s.tanh_actions};
     auto t = wrap(std::make_unique<RuntimePolicy<Net, Net>>(spec, on, an, std::move(pol), Network<Net>(lam.decoder())), report);
-    auto annot = std::make_shared<MlpLatentAnnotator<Q>>(lam_ptr, on, an, !s.tanh_actions);
-    t.save_model = [annot, m, s, qc](const std::string& path) { annot->save(path, m, s, qc); };
+    if constexpr (std::is_same_v<Lam, MlpLatentActionModel<F, Q>>) {  // clam-annotate reads MLP models
+      auto annot = std::make_shared<MlpLatentAnnotator<Q>>(lam_ptr, on, an, !s.tanh_actions);
+      t.save_model = [annot, m, s, qc](const std::string& path) { annot->save(path, m, s, qc); };
+    }
     return t;
   };
   if (vq) {
@@ -507,9 +515,26 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
     qc.commitment = cfg.commitment;
     qc.dead_code_threshold = cfg.dead_code_threshold;
     qc.seed = cfg.seed;
-    return finish(run_latent.template operator()<VectorQuantizer>(qc));
+    return finish(run_latent.template operator()<VectorQuantizer, MlpLatentActionModel<F, VectorQuantizer>>(
+        qc, mlp_lam_config<F, VectorQuantizer>(s, qc)));
   }
-  return finish(run_latent.template operator()<Continuous>(typename Continuous<F>::Config{s.latent_dim}));
+  const typename Continuous<F>::Config qc{s.latent_dim};
+  if (m == "clam-transformer") {
+    TransformerSizes ts = cfg.transformer;
+    ts.obs_dim = s.obs_dim;
+    ts.act_dim = s.act_dim;
+    ts.context = s.context;
+    ts.latent_dim = s.latent_dim;
+    ts.decoder_embedding = s.decoder_embedding;
+    ts.decoder_hidden = s.decoder_hidden;
+    ts.policy_embedding = s.policy_embedding;
+    ts.policy_hidden = s.policy_hidden;
+    ts.negative_slope = s.negative_slope;
+    ts.tanh_actions = s.tanh_actions;
+    ts.chunk = s.chunk;
+    return finish(run_latent.template operator()<Continuous, TransformerLatentActionModel<F, Continuous>>(qc, transformer_clam_config<F>(ts)));
+  }
+  return finish(run_latent.template operator()<Continuous, MlpLatentActionModel<F, Continuous>>(qc, mlp_lam_config<F, Continuous>(s, qc)));
 }
 
 }  // namespace clam

@@ -1,0 +1,415 @@
+#pragma once
+// The Transformer variant of CLAM (paper appendix, "Transformer CLAM Model Hyperparameters"):
+// 3 encoder layers (IDM) and 3 decoder layers (FDM), model dim 256, feed-forward 2048, 4 heads,
+// dropout 0.1, post-norm, GELU, learned positional embedding. The action decoder (and the stage-2
+// latent policy) stay the MLPs of the MLP variant, so everything downstream of z is shared.
+//
+//   IDM  TransformerIdm: window ((H + 2) * obs_dim, B) -> H + 2 frame tokens (a shared Linear
+//        obs_dim -> dim on the reinterpreted (obs_dim, (H + 2) * B) buffer, no copy) + one learned
+//        CLS token, + learned positions -> N post-norm encoder layers -> Linear(CLS) -> z_e.
+//        Why a CLS token rather than the last frame token (o_{t+1}): z must summarise the
+//        *transition*, not one frame; a dedicated token attends to all frames symmetrically and
+//        does not have to keep o_{t+1}'s own content in the same residual stream (the paper's
+//        ST-ViViT reads z from a CLS token too). `cls_token = false` reads the last token instead.
+//   FDM  TransformerFdm: [context frames ((H + 1) * obs_dim); z (latent)] -> H + 1 frame tokens +
+//        one learned query token (+ learned positions), and z -> one memory token (its own Linear
+//        latent -> dim) -> N post-norm TransformerDecoderLayers: self-attention over the frame
+//        tokens (not causal: every frame is context, the target o_{t+1} is not among the inputs),
+//        cross-attention to the latent-action memory, feed-forward -> Linear(query token) -> o_{t+1}.
+//        This is the paper's form (its decoder blocks cross-attend to the latent actions). With one
+//        memory token the attention weights are trivially 1, so each layer's cross-attention
+//        injects a learned affine function of z into every token: z conditions all N layers
+//        rather than only the input, and the gradient dL/dz (which trains the IDM) flows through
+//        all of them. `query_token = false` predicts from the last context frame (o_t) instead.
+// Parameter names follow a PyTorch module with these attributes: idm: embed.{weight,bias},
+// cls_token, pos_embedding, encoder.layers.<i>.<nn.TransformerEncoderLayer names>, head.*;
+// fdm: embed.*, cls_token (the query token), pos_embedding, latent_embed.*,
+// decoder.layers.<i>.<nn.TransformerDecoderLayer names>, head.*.
+#include <string>
+#include <vector>
+
+#include "../core/error.hpp"
+#include "../core/layer.hpp"
+#include "../nn/feed_forward.hpp"
+#include "../nn/frame_tokens.hpp"
+#include "../nn/linear.hpp"
+#include "../nn/repeat.hpp"
+#include "../nn/transformer_decoder_layer.hpp"
+#include "../nn/transformer_encoder_layer.hpp"
+#include "latent_action_model.hpp"
+#include "mlp_variant.hpp"
+
+namespace clam {
+
+namespace detail {
+// The context the inner layers see: the caller's mode and dropout generator, our token layout.
+inline Context token_context(const Context& ctx, Index seq_len, Index memory_seq_len = 1) {
+  Context c;
+  c.training = ctx.training;
+  c.rng = ctx.rng;
+  c.seq_len = seq_len;
+  c.memory_seq_len = memory_seq_len;
+  return c;
+}
+// Shared validation of the transformer sizes; `who` names the model, the message names the field.
+inline void check_transformer_sizes(const char* who, Index obs_dim, Index context, Index dim, Index heads, Index ff_dim, Index layers,
+                                    double dropout, double norm_eps) {
+  auto need = [&](bool ok, const std::string& m) {
+    if (!ok) throw ConfigError(std::string(who) + ": " + m);
+  };
+  need(obs_dim > 0, "obs_dim must be positive (got " + std::to_string(obs_dim) + ")");
+  need(context >= 0, "context must be >= 0 (got " + std::to_string(context) + ")");
+  need(dim > 0, "dim must be positive (got " + std::to_string(dim) + ")");
+  need(heads > 0, "heads must be positive (got " + std::to_string(heads) + ")");
+  need(dim % heads == 0, "dim (" + std::to_string(dim) + ") must be a multiple of heads (" + std::to_string(heads) + ")");
+  need(ff_dim > 0, "ff_dim must be positive (got " + std::to_string(ff_dim) + ")");
+  need(layers >= 1, "layers must be at least 1 (got " + std::to_string(layers) + ")");
+  need(dropout >= 0 && dropout < 1, "dropout must be in [0, 1) (got " + std::to_string(dropout) + ")");
+  need(norm_eps > 0, "norm_eps must be positive");
+}
+template <class T>
+using StridedCols = Eigen::Map<const Mat<T>, 0, Eigen::OuterStride<>>;
+template <class T>
+using MutStridedCols = Eigen::Map<Mat<T>, 0, Eigen::OuterStride<>>;
+// Token t of every sequence of a (d, L * B) token matrix, as a (d, B) view.
+template <class T>
+StridedCols<T> token_of(const Mat<T>& h, Index t, Index L) {
+  return StridedCols<T>(h.data() + t * h.rows(), h.rows(), h.cols() / L, Eigen::OuterStride<>(L * h.rows()));
+}
+template <class T>
+MutStridedCols<T> token_of(Mat<T>& h, Index t, Index L) {
+  return MutStridedCols<T>(h.data() + t * h.rows(), h.rows(), h.cols() / L, Eigen::OuterStride<>(L * h.rows()));
+}
+}  // namespace detail
+
+// ---------------------------------------------------------------------------------------------
+// IDM: f(z_e | o_{t-H..t}, o_{t+1}).
+template <class T = float>
+class TransformerIdm {
+ public:
+  using Scalar = T;
+  using Encoder = Stack<TransformerEncoderLayer<T>>;
+  struct Config {
+    Index obs_dim = 0, context = 1;  // input rows: (context + 2) * obs_dim
+    Index out = 0;                   // z_e width (the quantizer's input width)
+    Index dim = 256, heads = 4, ff_dim = 2048, layers = 3;
+    double dropout = 0.1;
+    FfnActivation activation = FfnActivation::gelu;
+    bool norm_first = false;  // post-norm, as the paper
+    double norm_eps = 1e-5;
+    bool cls_token = true;    // read z from a learned summary token (else from the o_{t+1} token)
+  };
+  struct Cache {
+    typename FrameTokens<T>::Cache tok;
+    typename Encoder::Cache enc;
+    Mat<T> tokens, h;    // encoder input and output, (dim, L * B)
+    Mat<T> dh, dtokens;  // backward
+  };
+
+  explicit TransformerIdm(const Config& c)
+      : cfg_(checked(c)),
+        tok_(typename FrameTokens<T>::Config{c.obs_dim, c.context + 2, c.dim, c.cls_token ? 1 : 0}),
+        enc_(typename Encoder::Config{c.layers, typename TransformerEncoderLayer<T>::Config{c.dim, c.heads, c.ff_dim, c.dropout, c.activation,
+                                                                                             c.norm_first, false, c.norm_eps}}),
+        head_(typename Linear<T>::Config{c.dim, c.out}) {}
+
+  Index in_features() const { return (cfg_.context + 2) * cfg_.obs_dim; }
+  Index out_features() const { return cfg_.out; }
+  Index tokens() const { return tok_.tokens(); }
+  const Config& config() const { return cfg_; }
+
+  template <class V>
+  void visit_params(V&& v) {
+    tok_.visit_params(v);  // embed.*, cls_token, pos_embedding at this level
+    visit_scoped(enc_, "encoder.layers", v);
+    visit_scoped(head_, "head", v);
+  }
+  void init(Rng& rng) {
+    tok_.init(rng);
+    enc_.init(rng);
+    head_.init(rng);
+  }
+
+  void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
+    check(x);
+    const Index L = tokens();
+    const Context ic = detail::token_context(ctx, L);
+    tok_.forward(x, c.tokens, c.tok, ic);
+    enc_.forward(c.tokens, c.h, c.enc, ic);
+    ensure_shape(y, cfg_.out, x.cols());
+    head_.apply(detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L), y);
+  }
+  void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
+    const Index L = tokens();
+    const Context ic = detail::token_context(ctx, L);
+    const auto last = detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L);
+    head_.weight().grad().noalias() += dy * last.transpose();
+    head_.bias().grad().col(0) += dy.rowwise().sum();
+    ensure_shape(c.dh, cfg_.dim, c.h.cols());
+    c.dh.setZero();
+    detail::token_of<T>(c.dh, L - 1, L).noalias() = head_.weight().value().transpose() * dy;
+    enc_.backward(c.tokens, c.h, c.dh, &c.dtokens, c.enc, ic);
+    tok_.backward(x, c.tokens, c.dtokens, dx, c.tok, ic);
+  }
+
+ private:
+  static const Config& checked(const Config& c) {
+    detail::check_transformer_sizes("TransformerIdm", c.obs_dim, c.context, c.dim, c.heads, c.ff_dim, c.layers, c.dropout, c.norm_eps);
+    if (c.out <= 0) throw ConfigError("TransformerIdm: out must be positive (got " + std::to_string(c.out) + ")");
+    return c;
+  }
+  void check(const Mat<T>& x) const {
+    if (x.rows() != in_features())
+      throw ShapeError("TransformerIdm: input has " + std::to_string(x.rows()) + " rows, expected (context + 2) * obs_dim = " +
+                       std::to_string(in_features()));
+  }
+
+  Config cfg_;
+  FrameTokens<T> tok_;
+  Encoder enc_;
+  Linear<T> head_;
+};
+
+// ---------------------------------------------------------------------------------------------
+// FDM: g(o_{t+1} | o_{t-H..t}, z). Input rows: (context + 1) * obs_dim frames, then latent_dim.
+template <class T = float>
+class TransformerFdm {
+ public:
+  using Scalar = T;
+  using Block = TransformerDecoderLayer<T>;
+  struct Config {
+    Index obs_dim = 0, context = 1, latent_dim = 0;
+    Index dim = 256, heads = 4, ff_dim = 2048, layers = 3;
+    double dropout = 0.1;
+    FfnActivation activation = FfnActivation::gelu;
+    bool norm_first = false;
+    double norm_eps = 1e-5;
+    bool query_token = true;  // predict from a learned query token (else from the o_t token)
+  };
+  struct Cache {
+    typename FrameTokens<T>::Cache tok;
+    std::vector<typename Block::Cache> layers;
+    std::vector<Mat<T>> out;  // output of each decoder layer, (dim, L * B)
+    Mat<T> frames, z, tokens, mem;  // inputs split, frame tokens, latent memory (dim, B)
+    Mat<T> dh, g[2], dmem, dz, dframes;
+  };
+
+  explicit TransformerFdm(const Config& c)
+      : cfg_(checked(c)),
+        tok_(typename FrameTokens<T>::Config{c.obs_dim, c.context + 1, c.dim, c.query_token ? 1 : 0}),
+        zemb_(typename Linear<T>::Config{c.latent_dim, c.dim}),
+        head_(typename Linear<T>::Config{c.dim, c.obs_dim}) {
+    layers_.reserve(static_cast<std::size_t>(c.layers));
+    for (Index i = 0; i < c.layers; ++i)
+      layers_.emplace_back(typename Block::Config{c.dim, c.heads, c.ff_dim, c.dropout, c.activation, c.norm_first, false, c.norm_eps});
+  }
+
+  Index in_features() const { return frame_rows() + cfg_.latent_dim; }
+  Index out_features() const { return cfg_.obs_dim; }
+  Index tokens() const { return tok_.tokens(); }
+  const Config& config() const { return cfg_; }
+
+  template <class V>
+  void visit_params(V&& v) {
+    tok_.visit_params(v);
+    visit_scoped(zemb_, "latent_embed", v);
+    for (std::size_t i = 0; i < layers_.size(); ++i) visit_scoped(layers_[i], "decoder.layers." + std::to_string(i), v);
+    visit_scoped(head_, "head", v);
+  }
+  void init(Rng& rng) {
+    tok_.init(rng);
+    zemb_.init(rng);
+    for (auto& l : layers_) l.init(rng);
+    head_.init(rng);
+  }
+
+  void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
+    check(x);
+    const Index L = tokens(), B = x.cols(), n = static_cast<Index>(layers_.size());
+    const Context ic = detail::token_context(ctx, L, 1);
+    ensure_shape(c.frames, frame_rows(), B);
+    c.frames = x.topRows(frame_rows());
+    ensure_shape(c.z, cfg_.latent_dim, B);
+    c.z = x.bottomRows(cfg_.latent_dim);
+    tok_.forward(c.frames, c.tokens, c.tok, ic);
+    ensure_shape(c.mem, cfg_.dim, B);
+    zemb_.apply(c.z, c.mem);
+    c.layers.resize(layers_.size());
+    c.out.resize(layers_.size());
+    const Mat<T>* in = &c.tokens;
+    for (Index i = 0; i < n; ++i) {
+      layers_[i].forward(*in, c.mem, c.out[i], c.layers[i], ic);
+      in = &c.out[i];
+    }
+    ensure_shape(y, cfg_.obs_dim, B);
+    head_.apply(detail::token_of<T>(static_cast<const Mat<T>&>(c.out.back()), L - 1, L), y);
+  }
+  void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
+    const Index L = tokens(), B = x.cols(), n = static_cast<Index>(layers_.size());
+    const Context ic = detail::token_context(ctx, L, 1);
+    const Mat<T>& h = c.out.back();
+    const auto last = detail::token_of<T>(h, L - 1, L);
+    head_.weight().grad().noalias() += dy * last.transpose();
+    head_.bias().grad().col(0) += dy.rowwise().sum();
+    ensure_shape(c.dh, cfg_.dim, h.cols());
+    c.dh.setZero();
+    detail::token_of<T>(c.dh, L - 1, L).noalias() = head_.weight().value().transpose() * dy;
+    ensure_shape(c.dmem, cfg_.dim, B);
+    c.dmem.setZero();  // the decoder layers ADD their memory gradients
+    const Mat<T>* g = &c.dh;
+    int buf = 0;
+    for (Index i = n; i-- > 0;) {
+      const Mat<T>& in = i == 0 ? c.tokens : c.out[i - 1];
+      layers_[i].backward(in, c.mem, c.out[i], *g, &c.g[buf], &c.dmem, c.layers[i], ic);
+      g = &c.g[buf];
+      buf ^= 1;
+    }
+    zemb_.weight().grad().noalias() += c.dmem * c.z.transpose();
+    zemb_.bias().grad().col(0) += c.dmem.rowwise().sum();
+    tok_.backward(c.frames, c.tokens, *g, dx ? &c.dframes : nullptr, c.tok, ic);
+    if (!dx) return;
+    ensure_shape(*dx, in_features(), B);
+    dx->topRows(frame_rows()) = c.dframes;
+    dx->bottomRows(cfg_.latent_dim).noalias() = zemb_.weight().value().transpose() * c.dmem;
+  }
+
+ private:
+  Index frame_rows() const { return (cfg_.context + 1) * cfg_.obs_dim; }
+  static const Config& checked(const Config& c) {
+    detail::check_transformer_sizes("TransformerFdm", c.obs_dim, c.context, c.dim, c.heads, c.ff_dim, c.layers, c.dropout, c.norm_eps);
+    if (c.latent_dim <= 0) throw ConfigError("TransformerFdm: latent_dim must be positive (got " + std::to_string(c.latent_dim) + ")");
+    return c;
+  }
+  void check(const Mat<T>& x) const {
+    if (x.rows() != in_features())
+      throw ShapeError("TransformerFdm: input has " + std::to_string(x.rows()) + " rows, expected (context + 1) * obs_dim + latent_dim = " +
+                       std::to_string(in_features()));
+  }
+
+  Config cfg_;
+  FrameTokens<T> tok_;
+  Linear<T> zemb_;
+  std::vector<Block> layers_;
+  Linear<T> head_;
+};
+
+static_assert(Layer<TransformerIdm<float>>);
+static_assert(Layer<TransformerFdm<float>>);
+
+// A Transformer latent action model with the quantizer of your choice (Continuous = CLAM); the
+// action decoder is the MLP variant's.
+template <class T = float, template <class> class Quant = Continuous>
+using TransformerLatentActionModel = LatentActionModel<TransformerIdm<T>, TransformerFdm<T>, Quant<T>, MlpNet<T>>;
+
+struct TransformerSizes {
+  Index obs_dim = 0, act_dim = 0, context = 1, latent_dim = 16;
+  // Paper, "Transformer CLAM Model Hyperparameters".
+  Index dim = 256, heads = 4, ff_dim = 2048;
+  Index encoder_layers = 3;  // IDM
+  Index decoder_layers = 3;  // FDM
+  double dropout = 0.1;
+  FfnActivation activation = FfnActivation::gelu;
+  bool norm_first = false;
+  bool idm_cls_token = true;
+  bool fdm_query_token = true;
+  // The action decoder and latent policy: MLPs with the MLP variant's sizes and conventions.
+  Index decoder_embedding = 512;
+  std::vector<Index> decoder_hidden{1024, 1024, 1024};
+  Index policy_embedding = 512;
+  std::vector<Index> policy_hidden{1024, 1024};
+  double negative_slope = 0.2;
+  bool tanh_actions = false;
+  Index chunk = 1;
+
+  // Test-sized: dim 32, 4 heads, ff 64, 2 + 2 layers, no dropout, 64-wide decoder.
+  static TransformerSizes small(Index obs_dim, Index act_dim) {
+    TransformerSizes s;
+    s.obs_dim = obs_dim;
+    s.act_dim = act_dim;
+    s.latent_dim = 8;
+    s.dim = 32;
+    s.heads = 4;
+    s.ff_dim = 64;
+    s.encoder_layers = s.decoder_layers = 2;
+    s.dropout = 0.0;
+    s.decoder_embedding = s.policy_embedding = 64;
+    s.decoder_hidden = {64};
+    s.policy_hidden = {64, 64};
+    return s;
+  }
+  // The MLP sizes of the shared parts (e.g. for mlp_policy_config in stage 2).
+  MlpSizes mlp_sizes() const {
+    MlpSizes m;
+    m.obs_dim = obs_dim;
+    m.act_dim = act_dim;
+    m.context = context;
+    m.latent_dim = latent_dim;
+    m.decoder_embedding = decoder_embedding;
+    m.decoder_hidden = decoder_hidden;
+    m.policy_embedding = policy_embedding;
+    m.policy_hidden = policy_hidden;
+    m.negative_slope = negative_slope;
+    m.tanh_actions = tanh_actions;
+    m.chunk = chunk;
+    return m;
+  }
+};
+
+template <class T = float>
+typename TransformerIdm<T>::Config transformer_idm_config(const TransformerSizes& s, Index out) {
+  typename TransformerIdm<T>::Config c;
+  c.obs_dim = s.obs_dim;
+  c.context = s.context;
+  c.out = out;
+  c.dim = s.dim;
+  c.heads = s.heads;
+  c.ff_dim = s.ff_dim;
+  c.layers = s.encoder_layers;
+  c.dropout = s.dropout;
+  c.activation = s.activation;
+  c.norm_first = s.norm_first;
+  c.cls_token = s.idm_cls_token;
+  return c;
+}
+
+template <class T = float>
+typename TransformerFdm<T>::Config transformer_fdm_config(const TransformerSizes& s, Index latent_dim) {
+  typename TransformerFdm<T>::Config c;
+  c.obs_dim = s.obs_dim;
+  c.context = s.context;
+  c.latent_dim = latent_dim;
+  c.dim = s.dim;
+  c.heads = s.heads;
+  c.ff_dim = s.ff_dim;
+  c.layers = s.decoder_layers;
+  c.dropout = s.dropout;
+  c.activation = s.activation;
+  c.norm_first = s.norm_first;
+  c.query_token = s.fdm_query_token;
+  return c;
+}
+
+template <class T = float, template <class> class Quant = Continuous>
+typename TransformerLatentActionModel<T, Quant>::Config transformer_lam_config(const TransformerSizes& s,
+                                                                               const typename Quant<T>::Config& qc) {
+  typename TransformerLatentActionModel<T, Quant>::Config c;
+  c.obs_dim = s.obs_dim;
+  c.act_dim = s.act_dim;
+  c.context = s.context;
+  c.quant = qc;
+  const Quant<T> q(qc);
+  const Index latent = q.out_features();
+  c.idm = transformer_idm_config<T>(s, q.in_features());
+  c.fdm = transformer_fdm_config<T>(s, latent);
+  c.decoder = mlp_config<T>(latent, detail::with_front(s.decoder_embedding, s.decoder_hidden), s.act_dim, s.negative_slope,
+                            s.tanh_actions ? OutputActivation::tanh : OutputActivation::none);
+  return c;
+}
+
+// CLAM's default: a continuous latent of s.latent_dim.
+template <class T = float>
+typename TransformerLatentActionModel<T>::Config transformer_clam_config(const TransformerSizes& s) {
+  return transformer_lam_config<T, Continuous>(s, typename Continuous<T>::Config{s.latent_dim});
+}
+
+}  // namespace clam
