@@ -94,3 +94,18 @@ TEST_CASE("regression_score: uniform and variance-weighted R^2 against hand-comp
   CHECK(s.mse == doctest::Approx((1.0 + 1e-6) / 8).epsilon(1e-9));
   CHECK_THROWS_AS(regression_score(pred, Mat<double>(2, 3)), ShapeError);
 }
+
+TEST_CASE("action chunks are a latent-policy option: direct-action methods ignore them, CLAM executes them") {
+  const Data d;
+  for (const char* m : {"bc", "vpt", "lapa", "clam-mlp"}) {
+    INFO(m);
+    auto c = small(m, 100);
+    c.sizes.chunk = 3;
+    auto t = train_method(c, d.view());
+    std::vector<float> o(8, 0.3f), a(3);
+    for (int k = 0; k < 4; ++k) {
+      t.policy->act(o, a);
+      for (float v : a) CHECK(std::isfinite(v));
+    }
+  }
+}

@@ -1,6 +1,7 @@
 #pragma once
 // Every method of the paper's comparison, reachable by name, built from the same MLP components
-// (IDM, FDM, action decoder, policy) so that differences come from the method, not the parts:
+// (IDM, FDM, action decoder, policy; clam-transformer swaps in Transformer IDM and FDM) so that
+// differences come from the method, not the parts:
 //   clam-mlp        continuous latent + joint decoder training (the paper's method)
 //   clam-transformer  the same with Transformer IDM and FDM over the window's frames
 //   clam-mlp-nojt   continuous latent, decoder trained afterwards on the frozen IDM (ablation)
@@ -188,7 +189,9 @@ TrainedPolicy wrap(std::unique_ptr<Policy> p, MethodReport r) {
 // Fit o_t -> a_t (normalised) on `obs`, `acts` and wrap it as a direct run-time policy.
 inline TrainedPolicy bc_policy(const MethodConfig& m, const MlpSizes& s, const Mat<F>& obs, const Mat<F>& acts, const Normalizer<F>& on,
                                const Normalizer<F>& an, const std::string& name, MethodReport r) {
-  Network<Net> pol(mlp_policy_config<F>(s, s.act_dim), m.seed * 1000 + 7);
+  MlpSizes s1 = s;
+  s1.chunk = 1;  // a direct action policy predicts a_t only (chunks are a latent-policy option)
+  Network<Net> pol(mlp_policy_config<F>(s1, s.act_dim), m.seed * 1000 + 7);
   SupervisedTrainer<Net> tr(pol, supervised_cfg(m, m.policy_steps, name + "/bc", 7));
   tr.fit(obs, acts);
   typename RuntimePolicy<Net>::Spec spec{s.obs_dim, s.act_dim, s.act_dim, 1, false, !s.tanh_actions};
