@@ -42,13 +42,24 @@ TEST_CASE("Rng: the stream is pinned (xoshiro256** seeded by splitmix64) and det
 TEST_CASE("Rng: state() / set_state() resume the stream exactly; split() gives independent streams") {
   Rng r(5);
   for (int i = 0; i < 17; ++i) r();
-  std::uint64_t saved[4];
-  std::memcpy(saved, r.state(), sizeof saved);
+  const Rng::State saved = r.state();
   std::vector<std::uint64_t> expect;
   for (int i = 0; i < 50; ++i) expect.push_back(r());
   Rng q(999);
   q.set_state(saved);
   for (int i = 0; i < 50; ++i) REQUIRE(q() == expect[static_cast<std::size_t>(i)]);
+
+  // An odd number of normal() calls leaves the pair's second deviate pending: it is state too.
+  Rng n(6);
+  n.normal();
+  const Rng::State mid = n.state();
+  CHECK(mid[4] == 1);
+  std::vector<double> normals;
+  for (int i = 0; i < 7; ++i) normals.push_back(n.normal());
+  Rng m(1234);
+  m.normal();  // a pending deviate of its own, which set_state must replace
+  m.set_state(mid);
+  for (int i = 0; i < 7; ++i) REQUIRE(m.normal() == normals[static_cast<std::size_t>(i)]);
 
   Rng parent(1);
   Rng c1 = parent.split(), c2 = parent.split();

@@ -278,16 +278,17 @@ struct Trainer {
     Checkpoint ck;
     save_parameters(ck, "model.", net.params());
     opt.save(ck, "opt.");
-    ck.put<std::uint64_t>("rng.data", data_rng.state(), {4});
-    ck.put<std::uint64_t>("rng.dropout", drop_rng.state(), {4});
+    const auto ds = data_rng.state(), rs = drop_rng.state();
+    ck.put<std::uint64_t>("rng.data", ds.data(), {ds.size()});
+    ck.put<std::uint64_t>("rng.dropout", rs.data(), {rs.size()});
     ck.put_scalar<std::int64_t>("step", step);
     ck.write(path);
   }
   void load(const std::string& path) {
     const Checkpoint ck = Checkpoint::read(path);
-    std::uint64_t d[4], r[4];
-    ck.get<std::uint64_t>("rng.data", std::span<std::uint64_t>(d), {4});
-    ck.get<std::uint64_t>("rng.dropout", std::span<std::uint64_t>(r), {4});
+    Rng::State d{}, r{};
+    ck.get<std::uint64_t>("rng.data", std::span<std::uint64_t>(d), {d.size()});
+    ck.get<std::uint64_t>("rng.dropout", std::span<std::uint64_t>(r), {r.size()});
     const auto s = ck.get_scalar<std::int64_t>("step");
     opt.load(ck, "opt.", net.params());
     load_parameters(ck, "model.", net.params());

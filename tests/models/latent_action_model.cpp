@@ -2,6 +2,7 @@
 // with joint training decode actions almost perfectly; gradients of the composed passes are right;
 // training resumes exactly from a checkpoint.
 #include <clam/models/mlp_variant.hpp>
+#include <clam/quant/vector_quantizer.hpp>
 #include <clam/nn/gradient_check.hpp>
 #include <clam/train/metrics.hpp>
 #include <clam/train/stage1_trainer.hpp>
@@ -144,6 +145,46 @@ TEST_CASE("stage 1 resumes exactly from a checkpoint") {
   tb.run();
   for (auto [pa, pb] : {std::pair{&a.idm().params(), &b.idm().params()}, {&a.fdm().params(), &b.fdm().params()},
                         {&a.decoder().params(), &b.decoder().params()}})
+    CHECK(std::equal(pa->values(), pa->values() + pa->buffer_size(), pb->values()));
+  std::filesystem::remove(path);
+}
+
+TEST_CASE("stage 1 with a VQ latent resumes exactly, dead-code restarts included") {
+  LinearSystem sys;
+  const auto unl = sys.episodes(10, 20, 5, false);
+  const auto lab = sys.episodes(5, 20, 6, true);
+  using Lam = MlpLatentActionModel<float, VectorQuantizer>;
+  Stage1Trainer<Lam>::Config tc;
+  tc.steps = 30;
+  tc.batch_size = tc.decoder_batch_size = 16;
+  tc.log.quiet = true;
+  MlpSizes s = small_sizes();
+  s.idm_hidden = s.fdm_hidden = {16};
+  s.latent_dim = 5;  // odd: restarts draw an odd number of normals per code, leaving a deviate pending
+  VectorQuantizer<float>::Config qc;
+  qc.latent_dim = s.latent_dim;
+  qc.codebook_size = 32;  // 16 columns per batch cannot keep 32 codes above 0.5: restarts every step
+  qc.dead_code_threshold = 0.5;
+  qc.decay = 0.8;  // unused codes fall below the threshold within a few steps
+  qc.seed = 3;
+  const auto cfg = mlp_lam_config<float, VectorQuantizer>(s, qc);
+  Lam a(cfg, 1), b(cfg, 1);
+  Stage1Trainer<Lam> ta(a, unl, lab, tc);
+  ta.run();
+  const std::string path = (std::filesystem::temp_directory_path() / "clam_stage1_vq_resume.ckpt").string();
+  {
+    auto half = tc;
+    half.steps = 13;
+    Lam c(cfg, 1);
+    Stage1Trainer<Lam> t1(c, unl, lab, half);
+    t1.run();
+    t1.save(path);
+  }
+  Stage1Trainer<Lam> tb(b, unl, lab, tc);
+  tb.load(path);
+  tb.run();
+  for (auto [pa, pb] : {std::pair{&a.idm().params(), &b.idm().params()}, {&a.fdm().params(), &b.fdm().params()},
+                        {&a.quantizer().params(), &b.quantizer().params()}, {&a.decoder().params(), &b.decoder().params()}})
     CHECK(std::equal(pa->values(), pa->values() + pa->buffer_size(), pb->values()));
   std::filesystem::remove(path);
 }

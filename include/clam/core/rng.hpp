@@ -3,6 +3,8 @@
 // uniform / normal transforms (std::normal_distribution differs between standard libraries).
 #include "tensor.hpp"
 
+#include <array>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -62,11 +64,17 @@ class Rng {
   // A child generator with an independent stream (for per-episode / per-thread seeding).
   Rng split() { return Rng((*this)() ^ 0x9E3779B97F4A7C15ull); }
 
-  // State access, so training can be checkpointed and resumed exactly.
-  const std::uint64_t* state() const { return s_; }
-  void set_state(const std::uint64_t* s) {
-    for (int i = 0; i < 4; ++i) s_[i] = s[i];
-    has_spare_ = false;
+  // State access, so training can be checkpointed and resumed exactly: the four xoshiro256**
+  // words, then whether normal() holds the second deviate of its last Box-Muller pair (0 / 1)
+  // and that deviate's bits. Without the last two, a resume after an odd number of normal()
+  // calls would continue the stream differently.
+  static constexpr std::size_t kStateWords = 6;
+  using State = std::array<std::uint64_t, kStateWords>;
+  State state() const { return {s_[0], s_[1], s_[2], s_[3], has_spare_ ? 1u : 0u, std::bit_cast<std::uint64_t>(spare_)}; }
+  void set_state(const State& s) {
+    for (int i = 0; i < 4; ++i) s_[i] = s[static_cast<std::size_t>(i)];
+    has_spare_ = s[4] != 0;
+    spare_ = std::bit_cast<double>(s[5]);
   }
 
  private:

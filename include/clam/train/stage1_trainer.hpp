@@ -164,7 +164,12 @@ class Stage1Trainer {
     ck.put_scalar<std::int64_t>("trainer.step", step_);
     const std::int64_t pos[4] = {unl_.epoch(), unl_.position(), lab_.epoch(), lab_.position()};
     ck.put<std::int64_t>("trainer.sampler_positions", pos, {4});
-    ck.put<std::uint64_t>("trainer.rng", rng_.state(), {4});
+    const auto rs = rng_.state();
+    ck.put<std::uint64_t>("trainer.rng", rs.data(), {rs.size()});
+    if constexpr (has_restart_rng) {  // VQ dead-code restarts draw from the quantizer's own generator
+      const auto qs = lam_->quantizer().net().rng().state();
+      ck.put<std::uint64_t>("trainer.quantizer_rng", qs.data(), {qs.size()});
+    }
     const double st[3] = {stats_.recon, stats_.aux, stats_.action};
     ck.put<double>("trainer.stats", st, {3});
   }
@@ -178,11 +183,12 @@ class Stage1Trainer {
       throw CheckpointError(ck.source() + ": not a stage-1 training state checkpoint");
     // Read everything first; the model is changed only when all of it is valid.
     std::int64_t pos[4];
-    std::uint64_t rs[4];
+    Rng::State rs{}, qs{};
     double st[3];
     const auto step = ck.get_scalar<std::int64_t>("trainer.step");
     ck.get<std::int64_t>("trainer.sampler_positions", std::span<std::int64_t>(pos, 4), {4});
-    ck.get<std::uint64_t>("trainer.rng", std::span<std::uint64_t>(rs, 4), {4});
+    ck.get<std::uint64_t>("trainer.rng", std::span<std::uint64_t>(rs), {rs.size()});
+    if constexpr (has_restart_rng) ck.get<std::uint64_t>("trainer.quantizer_rng", std::span<std::uint64_t>(qs), {qs.size()});
     ck.get<double>("trainer.stats", std::span<double>(st, 3), {3});
     Optimizer io = idm_opt_, fo = fdm_opt_, qo = quant_opt_, dop = dec_opt_;
     io.load(ck, "optim.idm.", lam_->idm().params());
@@ -198,11 +204,15 @@ class Stage1Trainer {
     unl_.seek(pos[0], pos[1]);
     lab_.seek(pos[2], pos[3]);
     rng_.set_state(rs);
+    if constexpr (has_restart_rng) lam_->quantizer().net().rng().set_state(qs);
     stats_ = {step, st[0], st[1], st[2]};
   }
   void load(const std::string& path) { load(Checkpoint::read(path)); }
 
  private:
+  // Quantizers with a generator of their own (VectorQuantizer's dead-code restarts) have it saved
+  // with the training state, so a resumed run restarts the same codes the same way.
+  static constexpr bool has_restart_rng = requires(typename Lam::QuantNet& q) { q.rng().state(); };
   Lam* lam_;
   Config cfg_;
   WindowSampler<T> unl_, lab_;
