@@ -122,7 +122,7 @@ class Checkpoint {
     if (r.bytes.size() != out.size_bytes())  // the caller's buffer disagrees with the shape it asked for
       throw ShapeError("Checkpoint::get('" + name + "'): destination holds " + std::to_string(out.size()) + " elements, shape " +
                        shape_str(expect_shape) + " has " + std::to_string(r.bytes.size() / sizeof(T)));
-    std::memcpy(out.data(), r.bytes.data(), r.bytes.size());
+    if (!r.bytes.empty()) std::memcpy(out.data(), r.bytes.data(), r.bytes.size());  // an empty span may hold nullptr
   }
   template <class T>
   T get_scalar(const std::string& name) const {
