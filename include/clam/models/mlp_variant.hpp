@@ -67,6 +67,14 @@ Index quantizer_input_width(const typename Q::Config& qc) {
   return Q(qc).in_features();
 }
 
+// The action decoder p(a | z): latent -> embedding -> hidden -> act_dim (tanh for bounded actions).
+// Shared by every variant: only the IDM and FDM differ between them.
+template <class T = float>
+typename MlpNet<T>::Config mlp_decoder_config(const MlpSizes& s, Index latent) {
+  return mlp_config<T>(latent, detail::with_front(s.decoder_embedding, s.decoder_hidden), s.act_dim, s.negative_slope,
+                       s.tanh_actions ? OutputActivation::tanh : OutputActivation::none);
+}
+
 template <class T = float, template <class> class Quant = Continuous>
 typename MlpLatentActionModel<T, Quant>::Config mlp_lam_config(const MlpSizes& s, const typename Quant<T>::Config& qc) {
   typename MlpLatentActionModel<T, Quant>::Config c;
@@ -78,8 +86,7 @@ typename MlpLatentActionModel<T, Quant>::Config mlp_lam_config(const MlpSizes& s
   const Index latent = q.out_features();
   c.idm = mlp_config<T>((s.context + 2) * s.obs_dim, s.idm_hidden, q.in_features(), s.negative_slope);
   c.fdm = mlp_config<T>((s.context + 1) * s.obs_dim + latent, s.fdm_hidden, s.obs_dim, s.negative_slope);
-  c.decoder = mlp_config<T>(latent, detail::with_front(s.decoder_embedding, s.decoder_hidden), s.act_dim, s.negative_slope,
-                            s.tanh_actions ? OutputActivation::tanh : OutputActivation::none);
+  c.decoder = mlp_decoder_config<T>(s, latent);
   return c;
 }
 

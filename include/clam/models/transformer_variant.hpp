@@ -353,6 +353,21 @@ struct TransformerSizes {
     m.chunk = chunk;
     return m;
   }
+  // The inverse: take those shared sizes from an MLP configuration (the Transformer-specific
+  // fields are left as they are).
+  void take_shared(const MlpSizes& m) {
+    obs_dim = m.obs_dim;
+    act_dim = m.act_dim;
+    context = m.context;
+    latent_dim = m.latent_dim;
+    decoder_embedding = m.decoder_embedding;
+    decoder_hidden = m.decoder_hidden;
+    policy_embedding = m.policy_embedding;
+    policy_hidden = m.policy_hidden;
+    negative_slope = m.negative_slope;
+    tanh_actions = m.tanh_actions;
+    chunk = m.chunk;
+  }
 };
 
 template <class T = float>
@@ -401,8 +416,7 @@ typename TransformerLatentActionModel<T, Quant>::Config transformer_lam_config(c
   const Index latent = q.out_features();
   c.idm = transformer_idm_config<T>(s, q.in_features());
   c.fdm = transformer_fdm_config<T>(s, latent);
-  c.decoder = mlp_config<T>(latent, detail::with_front(s.decoder_embedding, s.decoder_hidden), s.act_dim, s.negative_slope,
-                            s.tanh_actions ? OutputActivation::tanh : OutputActivation::none);
+  c.decoder = mlp_decoder_config<T>(s.mlp_sizes(), latent);
   return c;
 }
 

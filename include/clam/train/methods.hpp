@@ -524,17 +524,7 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
   const typename Continuous<F>::Config qc{s.latent_dim};
   if (m == "clam-transformer") {
     TransformerSizes ts = cfg.transformer;
-    ts.obs_dim = s.obs_dim;
-    ts.act_dim = s.act_dim;
-    ts.context = s.context;
-    ts.latent_dim = s.latent_dim;
-    ts.decoder_embedding = s.decoder_embedding;
-    ts.decoder_hidden = s.decoder_hidden;
-    ts.policy_embedding = s.policy_embedding;
-    ts.policy_hidden = s.policy_hidden;
-    ts.negative_slope = s.negative_slope;
-    ts.tanh_actions = s.tanh_actions;
-    ts.chunk = s.chunk;
+    ts.take_shared(s);
     return finish(run_latent.template operator()<Continuous, TransformerLatentActionModel<F, Continuous>>(qc, transformer_clam_config<F>(ts)));
   }
   return finish(run_latent.template operator()<Continuous, MlpLatentActionModel<F, Continuous>>(qc, mlp_lam_config<F, Continuous>(s, qc)));
