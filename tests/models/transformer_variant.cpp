@@ -1,6 +1,8 @@
 // The Transformer variant of CLAM: gradients of the IDM and FDM layers and of the composed latent
 // action model passes (central differences, double); checkpoint round trip; joint training on the
 // synthetic linear system decodes the true actions; configuration errors name the field.
+#include "support/gradcheck.hpp"
+
 #include <clam/data/linear_system.hpp>
 #include <clam/models/transformer_variant.hpp>
 #include <clam/nn/gradient_check.hpp>
@@ -19,40 +21,21 @@ using namespace clam;
 using M = Mat<double>;
 
 namespace {
-M random_input(Index rows, Index cols, std::uint64_t seed, double lo = -1, double hi = 1) {
-  Rng r(seed);
-  M x(rows, cols);
-  fill_uniform(x, r, lo, hi);
-  return x;
-}
-void report(const std::string& name, const GradCheckResult& r) {
-  std::printf("gradcheck %-44s input %.2e  params %.2e  accumulate %.2e\n", name.c_str(), r.input_error, r.param_error,
-              r.accumulate_error);
-  INFO(name << ": " << r.worst);
-  CHECK(r.input_error < 1e-6);
-  CHECK(r.param_error < 1e-6);
-  CHECK(r.accumulate_error < 1e-12);
-}
+using gradcheck::perturb_norms;
+using gradcheck::random_input;
+using gradcheck::report;
+
 // Tiny sizes for the gradient checks: obs 3, H = 1, dim 8, 2 heads, ff 12, 2 layers.
 TransformerSizes tiny_sizes() {
   TransformerSizes s = TransformerSizes::small(3, 2);
-  s.latent_dim = 4;
+  s.shared.latent_dim = 4;
   s.dim = 8;
   s.heads = 2;
   s.ff_dim = 12;
   s.encoder_layers = s.decoder_layers = 2;
-  s.decoder_embedding = 5;
-  s.decoder_hidden = {5};
+  s.shared.decoder_embedding = 5;
+  s.shared.decoder_hidden = {5};
   return s;
-}
-// Non-trivial LayerNorm affine parameters (init gives ones / zeros, which would hide errors in
-// their gradients' use of the normalised input).
-template <class Net>
-void perturb_norms(Network<Net>& net) {
-  Rng r(77);
-  for (const auto& e : net.params().entries())
-    if (e.name.find("norm") != std::string::npos)
-      for (Index i = 0; i < e.size(); ++i) net.params().values()[e.offset + i] += r.uniform(-0.3, 0.3);
 }
 
 template <class Lam>
@@ -79,11 +62,11 @@ double decoded_r2(Lam& lam, const TrajectoryDataset<float>& d, bool shuffle_next
 TEST_CASE("FrameTokens gradients and token layout") {
   using F = FrameTokens<double>;
   for (Index cls : {0, 2}) {
-    Network<F> net(F::Config{3, 4, 5, cls}, 3);
+    Network<F> net(F::Config{.frame_dim = 3, .frames = 4, .dim = 5, .cls = cls}, 3);
     report(cls ? "FrameTokens 4 frames + 2 cls" : "FrameTokens 4 frames", check_layer(net, random_input(12, 3, 1)));
   }
   // Token b*L + t of the output is embed(frame t of column b) + pos[t].
-  Network<F> net(F::Config{3, 4, 5, 1}, 3);
+  Network<F> net(F::Config{.frame_dim = 3, .frames = 4, .dim = 5, .cls = 1}, 3);
   const M x = random_input(12, 2, 2);
   M y;
   typename F::Cache c;
@@ -139,7 +122,7 @@ TEST_CASE("gradients of the composed Transformer LAM reconstruction and action p
     perturb_norms(lam.idm());
     perturb_norms(lam.fdm());
     const Index B = 5;
-    M w = random_input(lam.window_rows(), B, 4), a = random_input(s.act_dim, B, 5);
+    M w = random_input(lam.window_rows(), B, 4), a = random_input(s.shared.act_dim, B, 5);
     typename Lam::Cache c;
     // Training mode with a fixed seed per pass, so dropout masks are the same in every evaluation.
     auto loss = [&](bool backward) {
@@ -152,7 +135,7 @@ TEST_CASE("gradients of the composed Transformer LAM reconstruction and action p
       } else {
         lam.encode(w, c, ctx);
         lam.predict_next(w, c, ctx);
-        l = MseLoss::value<double>(c.o_hat, M(w.bottomRows(s.obs_dim)));
+        l = MseLoss::value<double>(c.o_hat, M(w.bottomRows(s.shared.obs_dim)));
       }
       Rng rr2(10);
       const Context ctx2 = Context::train(rr2);
@@ -193,9 +176,9 @@ TEST_CASE("parameter names are PyTorch-style") {
   CHECK(lam.idm().params().find("encoder.layers.2.linear1.weight") == nullptr);
   // The stage-2 latent policy reuses the MLP variant's configuration.
   const TransformerSizes s = tiny_sizes();
-  const auto pc = mlp_policy_config<float>(s.mlp_sizes(), s.latent_dim);
-  CHECK(pc.in == s.obs_dim);
-  CHECK(pc.out == s.latent_dim);
+  const auto pc = mlp_policy_config<float>(s.shared, s.shared.latent_dim);
+  CHECK(pc.in == s.shared.obs_dim);
+  CHECK(pc.out == s.shared.latent_dim);
 }
 
 TEST_CASE("Transformer LAM checkpoint round trip is bitwise") {

@@ -6,6 +6,7 @@
 #include <doctest/doctest.h>
 
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 
 using namespace clam;
@@ -39,22 +40,68 @@ MethodConfig small(const std::string& m, std::int64_t lam_steps = 300) {
 }
 }  // namespace
 
-TEST_CASE("every method trains and its run-time policy acts (and round-trips through a file)") {
+// Loads any run-time policy train_method writes: latent (with a decoder), direct, or DynaMo's
+// encoder + head.
+std::unique_ptr<ActionPolicy<float>> load_any_policy(const std::string& path) {
+  using Net = MlpNet<float>;
+  const Checkpoint ck = Checkpoint::read(path);
+  if (ck.meta("has_decoder") == "1") return std::make_unique<RuntimePolicy<Net, Net>>(RuntimePolicy<Net, Net>::load(path));
+  if (ck.meta("policy.config.type").rfind("sequential/", 0) == 0)
+    return std::make_unique<RuntimePolicy<Sequential<Net, Net>>>(RuntimePolicy<Sequential<Net, Net>>::load(path));
+  return std::make_unique<RuntimePolicy<Net>>(RuntimePolicy<Net>::load(path));
+}
+
+TEST_CASE("every method trains and its run-time policy acts and round-trips through a file") {
   const Data d;
   for (const auto& info : method_list()) {
     INFO(info.name);
     auto t = train_method(small(info.name, 200), d.view());
     REQUIRE(t.policy);
-    std::vector<float> o(8, 0.3f), a(3), b(3);
-    t.policy->act(o, a);
-    for (float v : a) CHECK(std::isfinite(v));
+    CHECK(t.report.method == info.name);
     const std::string path = (std::filesystem::temp_directory_path() / ("clam_method_" + info.name + ".ckpt")).string();
     t.save(path);
-    CHECK(std::filesystem::file_size(path) > 0);
+    const auto loaded = load_any_policy(path);
     std::filesystem::remove(path);
-    CHECK(bool(t.save_model) == info.latent);
+    REQUIRE(loaded->obs_dim() == 8);
+    REQUIRE(loaded->act_dim() == 3);
+    // The loaded policy acts bitwise like the trained one, observation after observation.
+    Rng r(5);
+    std::vector<float> o(8), a(3), b(3);
+    for (int k = 0; k < 6; ++k) {
+      for (auto& v : o) v = float(r.normal(0, 2));
+      t.policy->act(o, a);
+      loaded->act(o, b);
+      for (float v : a) CHECK(std::isfinite(v));
+      CHECK(std::memcmp(a.data(), b.data(), sizeof(float) * a.size()) == 0);
+    }
+    CHECK(bool(t.save_model) == info.props.saves_lam);
   }
   CHECK_THROWS_WITH_AS(method_info("no-such-method"), doctest::Contains("known: bc"), ConfigError);
+}
+
+TEST_CASE("the registry's properties describe what each method needs and does") {
+  const Data d;
+  for (const auto& info : method_list()) {
+    INFO(info.name);
+    CHECK(bool(info.train));
+    CHECK_FALSE(info.description.empty());
+    // A LAM is trained on D_unlabeled with D_labeled's actions, and its latents label D_expert.
+    if (info.props.uses_lam()) CHECK((info.props.needs_unlabeled && info.props.needs_labeled && info.props.needs_expert));
+    CHECK(info.props.saves_lam <= info.props.uses_lam());
+  }
+  CHECK(method_info("clam-mlp").props.joint);
+  CHECK_FALSE(method_info("lapo").props.joint);
+  CHECK(method_info("lapo").props.quantised());
+  CHECK(method_info("clam-transformer").props.backbone == Backbone::transformer);
+  CHECK(method_info("bc-expert").props.needs_expert_actions);
+  // A method refuses data its properties say it needs, naming it.
+  MethodData no_unlabeled = d.view();
+  no_unlabeled.unlabeled = nullptr;
+  CHECK_THROWS_WITH_AS(train_method(small("clam-mlp"), no_unlabeled), doctest::Contains("clam-mlp: needs the unlabelled data set"), ConfigError);
+  const auto unlabelled_expert = d.expert.without_actions();
+  MethodData no_expert_actions = d.view();
+  no_expert_actions.expert = &unlabelled_expert;
+  CHECK_THROWS_WITH_AS(train_method(small("bc-expert"), no_expert_actions), doctest::Contains("WITH actions"), ConfigError);
 }
 
 TEST_CASE("ablation: continuous + joint training beats VQ without joint training (same budget)") {

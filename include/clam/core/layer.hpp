@@ -43,6 +43,11 @@ concept HasParameters = requires(L& l, Rng& rng) {
   l.visit_params(detail::ParamProbe<typename L::Scalar>{});
   l.init(rng);
 };
+// Optional: visit_buffers(v) calls v(name, Param<Scalar>&) for every tensor that is state but
+// not trained by gradient (a VQ codebook updated by EMA, usage counts). Network keeps them in a
+// second buffer (buffers()): checkpoints save them, optimizers and clipping never see them.
+template <class L>
+concept HasBuffers = requires(L& l) { l.visit_buffers(detail::ParamProbe<typename L::Scalar>{}); };
 template <class L>
 concept HasForwardBackward = requires(L& l, const L& cl, const Mat<typename L::Scalar>& x, Mat<typename L::Scalar>& y,
                                       Mat<typename L::Scalar>* dx, typename L::Cache& c, const Context& ctx) {

@@ -20,19 +20,21 @@ class Network {
   using Config = typename Net::Config;
 
   explicit Network(const Config& cfg, std::uint64_t seed = 0) : net_(cfg) {
-    params_.bind(net_);
+    bind();
     Rng rng(seed);
     net_.init(rng);
   }
   Network(const Network& o) : net_(o.net_) {
-    params_.bind(net_);
+    bind();
     params_.copy_values_from(o.params_);
+    buffers_.copy_values_from(o.buffers_);
   }
   Network& operator=(const Network& o) {
     if (this != &o) {
       net_ = o.net_;
-      params_.bind(net_);
+      bind();
       params_.copy_values_from(o.params_);
+      buffers_.copy_values_from(o.buffers_);
     }
     return *this;
   }
@@ -43,6 +45,10 @@ class Network {
   const Net& net() const { return net_; }
   ParameterSet<Scalar>& params() { return params_; }
   const ParameterSet<Scalar>& params() const { return params_; }
+  // Non-trainable state (HasBuffers: visit_buffers); empty for most modules. Its gradient buffer
+  // exists but stays zero.
+  ParameterSet<Scalar>& buffers() { return buffers_; }
+  const ParameterSet<Scalar>& buffers() const { return buffers_; }
   Index in_features() const { return net_.in_features(); }
   Index out_features() const { return net_.out_features(); }
 
@@ -57,8 +63,12 @@ class Network {
   void zero_grad() { params_.zero_grad(); }
 
  private:
+  void bind() {
+    params_.bind(net_);
+    if constexpr (HasBuffers<Net>) buffers_.bind_visited([&](auto&& v) { net_.visit_buffers(v); });
+  }
   Net net_;
-  ParameterSet<Scalar> params_;
+  ParameterSet<Scalar> params_, buffers_;
 };
 
 }  // namespace clam

@@ -111,10 +111,16 @@ class ParameterSet {
   // Lays out every parameter of `net` in one buffer (each tensor 64-byte aligned) and binds views.
   template <class Net>
   void bind(Net& net) {
+    bind_visited([&](auto&& v) { net.visit_params(v); });
+  }
+  // The same for the tensors `visit(v)` reports: v(name, Param<T>&) for each (Network binds a
+  // module's buffers this way, from visit_buffers).
+  template <class Visit>
+  void bind_visited(Visit&& visit) {
     entries_.clear();
     std::size_t offset = 0;
     const std::size_t align = 64 / sizeof(T) > 0 ? 64 / sizeof(T) : 1;
-    net.visit_params([&](std::string_view name, Param<T>& p) {
+    visit([&](std::string_view name, Param<T>& p) {
       for (const auto& e : entries_)
         if (e.name == name) throw ConfigError("duplicate parameter name '" + std::string(name) + "'");
       entries_.push_back(Entry{std::string(name), p.rows(), p.cols(), offset});
@@ -123,7 +129,7 @@ class ParameterSet {
     values_.assign(offset, T(0));
     grads_.assign(offset, T(0));
     std::size_t i = 0;
-    net.visit_params([&](std::string_view, Param<T>& p) {
+    visit([&](std::string_view, Param<T>& p) {
       p.bind(values_.data() + entries_[i].offset, grads_.data() + entries_[i].offset);
       ++i;
     });

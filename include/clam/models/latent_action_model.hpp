@@ -15,6 +15,7 @@
 #include "../core/error.hpp"
 #include "../core/network.hpp"
 #include "../io/checkpoint.hpp"
+#include "../io/network_io.hpp"
 #include "../loss/mse.hpp"
 #include "../quant/quantizer.hpp"
 
@@ -25,7 +26,7 @@ class LatentActionModel {
   CLAM_REQUIRE_LAYER(Idm);
   CLAM_REQUIRE_LAYER(Fdm);
   CLAM_REQUIRE_LAYER(Decoder);
-  static_assert(QuantizerType<Quant>, "LatentActionModel: the quantizer must satisfy clam::QuantizerType (quant/quantizer.hpp)");
+  CLAM_REQUIRE_QUANTIZER(Quant);
 
  public:
   using Scalar = typename Idm::Scalar;
@@ -41,6 +42,11 @@ class LatentActionModel {
     typename Fdm::Config fdm{};
     typename Quant::Config quant{};
     typename Decoder::Config decoder{};
+
+    // Input widths of the IDM (the stacked window o_{t-H} .. o_{t+1}) and of the FDM (the context
+    // frames o_{t-H} .. o_t and the latent): what the parts' Configs must take.
+    Index idm_inputs() const { return (context + 2) * obs_dim; }
+    Index fdm_inputs(Index latent) const { return (context + 1) * obs_dim + latent; }
   };
   struct Cache {
     typename Idm::Cache idm;
@@ -61,7 +67,7 @@ class LatentActionModel {
   Index act_dim() const { return cfg_.act_dim; }
   Index context() const { return cfg_.context; }
   Index latent_dim() const { return quant_.net().out_features(); }
-  Index window_rows() const { return (cfg_.context + 2) * cfg_.obs_dim; }
+  Index window_rows() const { return cfg_.idm_inputs(); }
 
   Network<Idm>& idm() { return idm_; }
   Network<Fdm>& fdm() { return fdm_; }
@@ -133,10 +139,10 @@ class LatentActionModel {
     ck.set_meta(prefix + "obs_dim", std::to_string(cfg_.obs_dim));
     ck.set_meta(prefix + "act_dim", std::to_string(cfg_.act_dim));
     ck.set_meta(prefix + "context", std::to_string(cfg_.context));
-    save_parameters(ck, prefix + "idm.", idm_.params());
-    save_parameters(ck, prefix + "fdm.", fdm_.params());
-    save_parameters(ck, prefix + "quantizer.", quant_.params());
-    save_parameters(ck, prefix + "decoder.", decoder_.params());
+    save_network(ck, prefix + "idm.", idm_);
+    save_network(ck, prefix + "fdm.", fdm_);
+    save_network(ck, prefix + "quantizer.", quant_);
+    save_network(ck, prefix + "decoder.", decoder_);
   }
   // Validates every part before changing any, so a mismatched checkpoint leaves the model as it was.
   void load(const Checkpoint& ck, const std::string& prefix = "lam.") {
@@ -149,10 +155,10 @@ class LatentActionModel {
     Network<Fdm> fdm = fdm_;
     Network<Quant> quant = quant_;
     Network<Decoder> dec = decoder_;
-    load_parameters(ck, prefix + "idm.", idm.params());
-    load_parameters(ck, prefix + "fdm.", fdm.params());
-    load_parameters(ck, prefix + "quantizer.", quant.params());
-    load_parameters(ck, prefix + "decoder.", dec.params());
+    load_network(ck, prefix + "idm.", idm);
+    load_network(ck, prefix + "fdm.", fdm);
+    load_network(ck, prefix + "quantizer.", quant);
+    load_network(ck, prefix + "decoder.", dec);
     idm_ = std::move(idm);
     fdm_ = std::move(fdm);
     quant_ = std::move(quant);
@@ -163,13 +169,11 @@ class LatentActionModel {
   void quant_backward_without_aux(Cache& c, const Context& ctx) {
     // The quantizer's backward adds its aux-loss gradient (commitment, KL); the action term must
     // not, so take the difference against a zero upstream gradient, and restore the quantizer's
-    // parameter gradients (a codebook gets no gradient from the action loss). Continuous without
-    // KL is the identity: skip the work there.
-    if constexpr (requires(const typename Quant::Config& q) { q.gaussian; }) {
-      if (!quant_.net().config().gaussian) {
-        c.g_ze = c.g_z;
-        return;
-      }
+    // parameter gradients (a codebook gets no gradient from the action loss). A quantizer without
+    // an auxiliary gradient (quant/quantizer.hpp, has_aux_gradient) needs one plain backward.
+    if (!quantizer_has_aux_gradient(quant_.net())) {
+      quant_.backward(c.z_e, c.z, c.g_z, &c.g_ze, c.quant, ctx);
+      return;
     }
     auto& qp = quant_.params();
     const std::vector<T> saved(qp.grads(), qp.grads() + qp.buffer_size());
@@ -193,9 +197,9 @@ class LatentActionModel {
       fail("IDM takes " + std::to_string(idm_.in_features()) + " inputs, the window has " + std::to_string(window_rows()));
     if (idm_.out_features() != quant_.in_features())
       fail("IDM gives " + std::to_string(idm_.out_features()) + " outputs, the quantizer takes " + std::to_string(quant_.in_features()));
-    if (fdm_.in_features() != (cfg_.context + 1) * cfg_.obs_dim + L)
+    if (fdm_.in_features() != cfg_.fdm_inputs(L))
       fail("FDM takes " + std::to_string(fdm_.in_features()) + " inputs, expected (context + 1) * obs_dim + latent = " +
-           std::to_string((cfg_.context + 1) * cfg_.obs_dim + L));
+           std::to_string(cfg_.fdm_inputs(L)));
     if (fdm_.out_features() != cfg_.obs_dim) fail("FDM gives " + std::to_string(fdm_.out_features()) + " outputs, expected obs_dim");
     if (decoder_.in_features() != L) fail("decoder takes " + std::to_string(decoder_.in_features()) + " inputs, latent is " + std::to_string(L));
     if (decoder_.out_features() != cfg_.act_dim)

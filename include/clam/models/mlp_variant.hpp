@@ -30,6 +30,11 @@ struct MlpSizes {
   bool tanh_actions = false;  // bounded actions in [-1, 1] (then actions are not normalised)
   Index chunk = 1;            // latent actions predicted per policy call
 
+  // Input widths of the IDM (the stacked window o_{t-H} .. o_{t+1}) and of the FDM (the context
+  // frames o_{t-H} .. o_t and the latent).
+  Index idm_inputs() const { return (context + 2) * obs_dim; }
+  Index fdm_inputs(Index latent) const { return (context + 1) * obs_dim + latent; }
+
   // Controller-sized networks: every width 256 (fast enough for a 1 kHz loop on one core).
   static MlpSizes controller(Index obs_dim, Index act_dim) {
     MlpSizes s;
@@ -75,25 +80,37 @@ typename MlpNet<T>::Config mlp_decoder_config(const MlpSizes& s, Index latent) {
                        s.tanh_actions ? OutputActivation::tanh : OutputActivation::none);
 }
 
-template <class T = float, template <class> class Quant = Continuous>
-typename MlpLatentActionModel<T, Quant>::Config mlp_lam_config(const MlpSizes& s, const typename Quant<T>::Config& qc) {
-  typename MlpLatentActionModel<T, Quant>::Config c;
+namespace detail {
+// A LatentActionModel Config from the shared sizes, a quantizer Config, and builders of the IDM
+// Config (given the quantizer's input width) and of the FDM Config (given the latent width); the
+// action decoder is the MLP one every variant shares.
+template <class Lam, class IdmFn, class FdmFn>
+typename Lam::Config lam_config(const MlpSizes& s, const typename Lam::QuantNet::Config& qc, IdmFn&& idm, FdmFn&& fdm) {
+  typename Lam::Config c;
   c.obs_dim = s.obs_dim;
   c.act_dim = s.act_dim;
   c.context = s.context;
   c.quant = qc;
-  const Quant<T> q(qc);
+  const typename Lam::QuantNet q(qc);
   const Index latent = q.out_features();
-  c.idm = mlp_config<T>((s.context + 2) * s.obs_dim, s.idm_hidden, q.in_features(), s.negative_slope);
-  c.fdm = mlp_config<T>((s.context + 1) * s.obs_dim + latent, s.fdm_hidden, s.obs_dim, s.negative_slope);
-  c.decoder = mlp_decoder_config<T>(s, latent);
+  c.idm = idm(q.in_features());
+  c.fdm = fdm(latent);
+  c.decoder = mlp_decoder_config<typename Lam::Scalar>(s, latent);
   return c;
+}
+}  // namespace detail
+
+template <class T = float, template <class> class Quant = Continuous>
+typename MlpLatentActionModel<T, Quant>::Config mlp_lam_config(const MlpSizes& s, const typename Quant<T>::Config& qc) {
+  return detail::lam_config<MlpLatentActionModel<T, Quant>>(
+      s, qc, [&](Index z_e) { return mlp_config<T>(s.idm_inputs(), s.idm_hidden, z_e, s.negative_slope); },
+      [&](Index latent) { return mlp_config<T>(s.fdm_inputs(latent), s.fdm_hidden, s.obs_dim, s.negative_slope); });
 }
 
 // CLAM's default: a continuous latent of s.latent_dim.
 template <class T = float>
 typename MlpLatentActionModel<T>::Config mlp_clam_config(const MlpSizes& s) {
-  return mlp_lam_config<T, Continuous>(s, typename Continuous<T>::Config{s.latent_dim});
+  return mlp_lam_config<T, Continuous>(s, {.latent_dim = s.latent_dim});
 }
 
 // Latent policy o_t -> chunk x latent (stage 2).

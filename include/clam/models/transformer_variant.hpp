@@ -80,6 +80,13 @@ template <class T>
 MutStridedCols<T> token_of(Mat<T>& h, Index t, Index L) {
   return MutStridedCols<T>(h.data() + t * h.rows(), h.rows(), h.cols() / L, Eigen::OuterStride<>(L * h.rows()));
 }
+// A Transformer layer's Config (encoder or decoder layer) from an IDM / FDM Config: not causal
+// (every frame is context; the target o_{t+1} is never among the FDM's inputs).
+template <class LayerConfig, class C>
+LayerConfig transformer_block(const C& c) {
+  return {.dim = c.dim, .heads = c.heads, .ff_dim = c.ff_dim, .dropout = c.dropout, .activation = c.activation,
+          .norm_first = c.norm_first, .causal = false, .norm_eps = c.norm_eps};
+}
 }  // namespace detail
 
 // ---------------------------------------------------------------------------------------------
@@ -108,10 +115,9 @@ class TransformerIdm {
 
   explicit TransformerIdm(const Config& c)
       : cfg_(checked(c)),
-        tok_(typename FrameTokens<T>::Config{c.obs_dim, c.context + 2, c.dim, c.cls_token ? 1 : 0}),
-        enc_(typename Encoder::Config{c.layers, typename TransformerEncoderLayer<T>::Config{c.dim, c.heads, c.ff_dim, c.dropout, c.activation,
-                                                                                             c.norm_first, false, c.norm_eps}}),
-        head_(typename Linear<T>::Config{c.dim, c.out}) {}
+        tok_({.frame_dim = c.obs_dim, .frames = c.context + 2, .dim = c.dim, .cls = c.cls_token ? 1 : 0}),
+        enc_({.count = c.layers, .block = detail::transformer_block<typename TransformerEncoderLayer<T>::Config>(c)}),
+        head_({.in = c.dim, .out = c.out}) {}
 
   Index in_features() const { return (cfg_.context + 2) * cfg_.obs_dim; }
   Index out_features() const { return cfg_.out; }
@@ -142,12 +148,9 @@ class TransformerIdm {
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
     const Index L = tokens();
     const Context ic = detail::token_context(ctx, L);
-    const auto last = detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L);
-    head_.weight().grad().noalias() += dy * last.transpose();
-    head_.bias().grad().col(0) += dy.rowwise().sum();
     ensure_shape(c.dh, cfg_.dim, c.h.cols());
-    c.dh.setZero();
-    detail::token_of<T>(c.dh, L - 1, L).noalias() = head_.weight().value().transpose() * dy;
+    c.dh.setZero();  // only the summary token feeds the head
+    head_.backward(detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L), dy, detail::token_of<T>(c.dh, L - 1, L));
     enc_.backward(c.tokens, c.h, c.dh, &c.dtokens, c.enc, ic);
     tok_.backward(x, c.tokens, c.dtokens, dx, c.tok, ic);
   }
@@ -176,7 +179,7 @@ template <class T = float>
 class TransformerFdm {
  public:
   using Scalar = T;
-  using Block = TransformerDecoderLayer<T>;
+  using Decoder = MemoryStack<TransformerDecoderLayer<T>>;
   struct Config {
     Index obs_dim = 0, context = 1, latent_dim = 0;
     Index dim = 256, heads = 4, ff_dim = 2048, layers = 3;
@@ -188,21 +191,17 @@ class TransformerFdm {
   };
   struct Cache {
     typename FrameTokens<T>::Cache tok;
-    std::vector<typename Block::Cache> layers;
-    std::vector<Mat<T>> out;  // output of each decoder layer, (dim, L * B)
-    Mat<T> frames, z, tokens, mem;  // inputs split, frame tokens, latent memory (dim, B)
-    Mat<T> dh, g[2], dmem, dz, dframes;
+    typename Decoder::Cache dec;
+    Mat<T> frames, z, tokens, mem, h;  // inputs split, frame tokens, latent memory (dim, B), decoder output
+    Mat<T> dh, dmem, dtokens, dframes;
   };
 
   explicit TransformerFdm(const Config& c)
       : cfg_(checked(c)),
-        tok_(typename FrameTokens<T>::Config{c.obs_dim, c.context + 1, c.dim, c.query_token ? 1 : 0}),
-        zemb_(typename Linear<T>::Config{c.latent_dim, c.dim}),
-        head_(typename Linear<T>::Config{c.dim, c.obs_dim}) {
-    layers_.reserve(static_cast<std::size_t>(c.layers));
-    for (Index i = 0; i < c.layers; ++i)
-      layers_.emplace_back(typename Block::Config{c.dim, c.heads, c.ff_dim, c.dropout, c.activation, c.norm_first, false, c.norm_eps});
-  }
+        tok_({.frame_dim = c.obs_dim, .frames = c.context + 1, .dim = c.dim, .cls = c.query_token ? 1 : 0}),
+        zemb_({.in = c.latent_dim, .out = c.dim}),
+        dec_({.count = c.layers, .block = detail::transformer_block<typename TransformerDecoderLayer<T>::Config>(c)}),
+        head_({.in = c.dim, .out = c.obs_dim}) {}
 
   Index in_features() const { return frame_rows() + cfg_.latent_dim; }
   Index out_features() const { return cfg_.obs_dim; }
@@ -213,19 +212,19 @@ class TransformerFdm {
   void visit_params(V&& v) {
     tok_.visit_params(v);
     visit_scoped(zemb_, "latent_embed", v);
-    for (std::size_t i = 0; i < layers_.size(); ++i) visit_scoped(layers_[i], "decoder.layers." + std::to_string(i), v);
+    visit_scoped(dec_, "decoder.layers", v);
     visit_scoped(head_, "head", v);
   }
   void init(Rng& rng) {
     tok_.init(rng);
     zemb_.init(rng);
-    for (auto& l : layers_) l.init(rng);
+    dec_.init(rng);
     head_.init(rng);
   }
 
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
     check(x);
-    const Index L = tokens(), B = x.cols(), n = static_cast<Index>(layers_.size());
+    const Index L = tokens(), B = x.cols();
     const Context ic = detail::token_context(ctx, L, 1);
     ensure_shape(c.frames, frame_rows(), B);
     c.frames = x.topRows(frame_rows());
@@ -234,43 +233,28 @@ class TransformerFdm {
     tok_.forward(c.frames, c.tokens, c.tok, ic);
     ensure_shape(c.mem, cfg_.dim, B);
     zemb_.apply(c.z, c.mem);
-    c.layers.resize(layers_.size());
-    c.out.resize(layers_.size());
-    const Mat<T>* in = &c.tokens;
-    for (Index i = 0; i < n; ++i) {
-      layers_[i].forward(*in, c.mem, c.out[i], c.layers[i], ic);
-      in = &c.out[i];
-    }
+    dec_.forward(c.tokens, c.mem, c.h, c.dec, ic);
     ensure_shape(y, cfg_.obs_dim, B);
-    head_.apply(detail::token_of<T>(static_cast<const Mat<T>&>(c.out.back()), L - 1, L), y);
+    head_.apply(detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L), y);
   }
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
-    const Index L = tokens(), B = x.cols(), n = static_cast<Index>(layers_.size());
+    const Index L = tokens(), B = x.cols();
     const Context ic = detail::token_context(ctx, L, 1);
-    const Mat<T>& h = c.out.back();
-    const auto last = detail::token_of<T>(h, L - 1, L);
-    head_.weight().grad().noalias() += dy * last.transpose();
-    head_.bias().grad().col(0) += dy.rowwise().sum();
-    ensure_shape(c.dh, cfg_.dim, h.cols());
-    c.dh.setZero();
-    detail::token_of<T>(c.dh, L - 1, L).noalias() = head_.weight().value().transpose() * dy;
+    ensure_shape(c.dh, cfg_.dim, c.h.cols());
+    c.dh.setZero();  // only the query token feeds the head
+    head_.backward(detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L), dy, detail::token_of<T>(c.dh, L - 1, L));
     ensure_shape(c.dmem, cfg_.dim, B);
     c.dmem.setZero();  // the decoder layers ADD their memory gradients
-    const Mat<T>* g = &c.dh;
-    int buf = 0;
-    for (Index i = n; i-- > 0;) {
-      const Mat<T>& in = i == 0 ? c.tokens : c.out[i - 1];
-      layers_[i].backward(in, c.mem, c.out[i], *g, &c.g[buf], &c.dmem, c.layers[i], ic);
-      g = &c.g[buf];
-      buf ^= 1;
+    dec_.backward(c.tokens, c.mem, c.h, c.dh, &c.dtokens, &c.dmem, c.dec, ic);
+    if (!dx) {
+      zemb_.backward(c.z, c.dmem);
+      tok_.backward(c.frames, c.tokens, c.dtokens, nullptr, c.tok, ic);
+      return;
     }
-    zemb_.weight().grad().noalias() += c.dmem * c.z.transpose();
-    zemb_.bias().grad().col(0) += c.dmem.rowwise().sum();
-    tok_.backward(c.frames, c.tokens, *g, dx ? &c.dframes : nullptr, c.tok, ic);
-    if (!dx) return;
     ensure_shape(*dx, in_features(), B);
+    zemb_.backward(c.z, c.dmem, dx->bottomRows(cfg_.latent_dim));
+    tok_.backward(c.frames, c.tokens, c.dtokens, &c.dframes, c.tok, ic);
     dx->topRows(frame_rows()) = c.dframes;
-    dx->bottomRows(cfg_.latent_dim).noalias() = zemb_.weight().value().transpose() * c.dmem;
   }
 
  private:
@@ -289,7 +273,7 @@ class TransformerFdm {
   Config cfg_;
   FrameTokens<T> tok_;
   Linear<T> zemb_;
-  std::vector<Block> layers_;
+  Decoder dec_;
   Linear<T> head_;
 };
 
@@ -302,7 +286,9 @@ template <class T = float, template <class> class Quant = Continuous>
 using TransformerLatentActionModel = LatentActionModel<TransformerIdm<T>, TransformerFdm<T>, Quant<T>, MlpNet<T>>;
 
 struct TransformerSizes {
-  Index obs_dim = 0, act_dim = 0, context = 1, latent_dim = 16;
+  // Observation, action, context and latent sizes, and the action decoder and latent policy: MLPs
+  // with the MLP variant's sizes and conventions (its idm_hidden and fdm_hidden are not used).
+  MlpSizes shared{};
   // Paper, "Transformer CLAM Model Hyperparameters".
   Index dim = 256, heads = 4, ff_dim = 2048;
   Index encoder_layers = 3;  // IDM
@@ -312,77 +298,41 @@ struct TransformerSizes {
   bool norm_first = false;
   bool idm_cls_token = true;
   bool fdm_query_token = true;
-  // The action decoder and latent policy: MLPs with the MLP variant's sizes and conventions.
-  Index decoder_embedding = 512;
-  std::vector<Index> decoder_hidden{1024, 1024, 1024};
-  Index policy_embedding = 512;
-  std::vector<Index> policy_hidden{1024, 1024};
-  double negative_slope = 0.2;
-  bool tanh_actions = false;
-  Index chunk = 1;
 
   // Test-sized: dim 32, 4 heads, ff 64, 2 + 2 layers, no dropout, 64-wide decoder.
   static TransformerSizes small(Index obs_dim, Index act_dim) {
-    TransformerSizes s;
-    s.obs_dim = obs_dim;
-    s.act_dim = act_dim;
-    s.latent_dim = 8;
-    s.dim = 32;
-    s.heads = 4;
-    s.ff_dim = 64;
-    s.encoder_layers = s.decoder_layers = 2;
-    s.dropout = 0.0;
-    s.decoder_embedding = s.policy_embedding = 64;
-    s.decoder_hidden = {64};
-    s.policy_hidden = {64, 64};
+    TransformerSizes s{.dim = 32, .heads = 4, .ff_dim = 64, .encoder_layers = 2, .decoder_layers = 2, .dropout = 0.0};
+    s.shared.obs_dim = obs_dim;
+    s.shared.act_dim = act_dim;
+    s.shared.latent_dim = 8;
+    s.shared.decoder_embedding = s.shared.policy_embedding = 64;
+    s.shared.decoder_hidden = {64};
+    s.shared.policy_hidden = {64, 64};
     return s;
   }
-  // The MLP sizes of the shared parts (e.g. for mlp_policy_config in stage 2).
-  MlpSizes mlp_sizes() const {
-    MlpSizes m;
-    m.obs_dim = obs_dim;
-    m.act_dim = act_dim;
-    m.context = context;
-    m.latent_dim = latent_dim;
-    m.decoder_embedding = decoder_embedding;
-    m.decoder_hidden = decoder_hidden;
-    m.policy_embedding = policy_embedding;
-    m.policy_hidden = policy_hidden;
-    m.negative_slope = negative_slope;
-    m.tanh_actions = tanh_actions;
-    m.chunk = chunk;
-    return m;
-  }
-  // The inverse: take those shared sizes from an MLP configuration (the Transformer-specific
-  // fields are left as they are).
-  void take_shared(const MlpSizes& m) {
-    obs_dim = m.obs_dim;
-    act_dim = m.act_dim;
-    context = m.context;
-    latent_dim = m.latent_dim;
-    decoder_embedding = m.decoder_embedding;
-    decoder_hidden = m.decoder_hidden;
-    policy_embedding = m.policy_embedding;
-    policy_hidden = m.policy_hidden;
-    negative_slope = m.negative_slope;
-    tanh_actions = m.tanh_actions;
-    chunk = m.chunk;
-  }
 };
+
+namespace detail {
+// The fields every Transformer part's Config shares, from the variant's sizes.
+template <class C>
+void set_transformer_body(C& c, const TransformerSizes& s, Index layers) {
+  c.obs_dim = s.shared.obs_dim;
+  c.context = s.shared.context;
+  c.dim = s.dim;
+  c.heads = s.heads;
+  c.ff_dim = s.ff_dim;
+  c.layers = layers;
+  c.dropout = s.dropout;
+  c.activation = s.activation;
+  c.norm_first = s.norm_first;
+}
+}  // namespace detail
 
 template <class T = float>
 typename TransformerIdm<T>::Config transformer_idm_config(const TransformerSizes& s, Index out) {
   typename TransformerIdm<T>::Config c;
-  c.obs_dim = s.obs_dim;
-  c.context = s.context;
+  detail::set_transformer_body(c, s, s.encoder_layers);
   c.out = out;
-  c.dim = s.dim;
-  c.heads = s.heads;
-  c.ff_dim = s.ff_dim;
-  c.layers = s.encoder_layers;
-  c.dropout = s.dropout;
-  c.activation = s.activation;
-  c.norm_first = s.norm_first;
   c.cls_token = s.idm_cls_token;
   return c;
 }
@@ -390,16 +340,8 @@ typename TransformerIdm<T>::Config transformer_idm_config(const TransformerSizes
 template <class T = float>
 typename TransformerFdm<T>::Config transformer_fdm_config(const TransformerSizes& s, Index latent_dim) {
   typename TransformerFdm<T>::Config c;
-  c.obs_dim = s.obs_dim;
-  c.context = s.context;
+  detail::set_transformer_body(c, s, s.decoder_layers);
   c.latent_dim = latent_dim;
-  c.dim = s.dim;
-  c.heads = s.heads;
-  c.ff_dim = s.ff_dim;
-  c.layers = s.decoder_layers;
-  c.dropout = s.dropout;
-  c.activation = s.activation;
-  c.norm_first = s.norm_first;
   c.query_token = s.fdm_query_token;
   return c;
 }
@@ -407,23 +349,15 @@ typename TransformerFdm<T>::Config transformer_fdm_config(const TransformerSizes
 template <class T = float, template <class> class Quant = Continuous>
 typename TransformerLatentActionModel<T, Quant>::Config transformer_lam_config(const TransformerSizes& s,
                                                                                const typename Quant<T>::Config& qc) {
-  typename TransformerLatentActionModel<T, Quant>::Config c;
-  c.obs_dim = s.obs_dim;
-  c.act_dim = s.act_dim;
-  c.context = s.context;
-  c.quant = qc;
-  const Quant<T> q(qc);
-  const Index latent = q.out_features();
-  c.idm = transformer_idm_config<T>(s, q.in_features());
-  c.fdm = transformer_fdm_config<T>(s, latent);
-  c.decoder = mlp_decoder_config<T>(s.mlp_sizes(), latent);
-  return c;
+  return detail::lam_config<TransformerLatentActionModel<T, Quant>>(
+      s.shared, qc, [&](Index z_e) { return transformer_idm_config<T>(s, z_e); },
+      [&](Index latent) { return transformer_fdm_config<T>(s, latent); });
 }
 
-// CLAM's default: a continuous latent of s.latent_dim.
+// CLAM's default: a continuous latent of s.shared.latent_dim.
 template <class T = float>
 typename TransformerLatentActionModel<T>::Config transformer_clam_config(const TransformerSizes& s) {
-  return transformer_lam_config<T, Continuous>(s, typename Continuous<T>::Config{s.latent_dim});
+  return transformer_lam_config<T, Continuous>(s, {.latent_dim = s.shared.latent_dim});
 }
 
 }  // namespace clam

@@ -32,7 +32,7 @@ class FrameTokens {
   };
 
   explicit FrameTokens(const Config& c)
-      : cfg_(checked(c)), embed_(typename Linear<T>::Config{c.frame_dim, c.dim}), cls_(c.dim, c.cls), pos_(c.dim, c.frames + c.cls) {}
+      : cfg_(checked(c)), embed_(typename Linear<T>::Config{.in = c.frame_dim, .out = c.dim}), cls_(c.dim, c.cls), pos_(c.dim, c.frames + c.cls) {}
 
   Index in_features() const { return cfg_.frames * cfg_.frame_dim; }
   Index out_features() const { return cfg_.dim; }
@@ -75,11 +75,9 @@ class FrameTokens {
       }
     }
     const ConstMatMap<T> frames(x.data(), cfg_.frame_dim, F * B);
-    embed_.weight().grad().noalias() += c.g * frames.transpose();
-    embed_.bias().grad().col(0) += c.g.rowwise().sum();
-    if (!dx) return;
+    if (!dx) return embed_.backward(frames, c.g);
     ensure_shape(*dx, x.rows(), B);
-    MatMap<T>(dx->data(), cfg_.frame_dim, F * B).noalias() = embed_.weight().value().transpose() * c.g;
+    embed_.backward(frames, c.g, MatMap<T>(dx->data(), cfg_.frame_dim, F * B));
   }
 
  private:

@@ -54,12 +54,22 @@ class Linear {
     apply(x, y);
   }
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache&, const Context&) {
+    if (!dx) return backward(x, dy);
+    ensure_shape(*dx, cfg_.in, dy.cols());
+    backward(x, dy, *dx);
+  }
+  // The backward of apply(x, y) for any Eigen input (a view of some columns, a strided token
+  // map): ADDS dL/dW and dL/db. The second form also writes dL/dx into `dx`, any writable Eigen
+  // expression of shape (in, columns) (a block of a larger gradient, a token map).
+  template <class X>
+  void backward(const X& x, const Mat<T>& dy) {
     weight_.grad().noalias() += dy * x.transpose();
     if (cfg_.bias) bias_.grad().col(0) += dy.rowwise().sum();
-    if (dx) {
-      ensure_shape(*dx, cfg_.in, dy.cols());
-      dx->noalias() = weight_.value().transpose() * dy;
-    }
+  }
+  template <class X, class DX>
+  void backward(const X& x, const Mat<T>& dy, DX&& dx) {
+    backward(x, dy);
+    dx.noalias() = weight_.value().transpose() * dy;
   }
 
   Param<T>& weight() { return weight_; }

@@ -72,6 +72,7 @@ class Continuous : public NoParameters {
       dze->bottomRows(L).array() = w * T(0.5) * (lv.array().exp() - T(1));
   }
   T aux_loss(const Cache& c) const { return cfg_.gaussian ? T(cfg_.kl_weight) * c.kl : T(0); }
+  bool has_aux_gradient() const { return cfg_.gaussian && cfg_.kl_weight > 0; }  // the KL term
   void update(const Mat<T>&, Cache&) {}
 
  private:

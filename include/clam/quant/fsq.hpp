@@ -102,6 +102,7 @@ class Fsq : public NoParameters {
   }
 
   T aux_loss(const Cache&) const { return T(0); }
+  bool has_aux_gradient() const { return false; }
   void update(const Mat<T>&, Cache&) {}
 
   const std::vector<Index>& indices(const Cache& c) const { return c.indices; }

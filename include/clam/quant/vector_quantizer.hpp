@@ -13,14 +13,14 @@
 //
 // How the codebook learns:
 //  - ema = true (default): update() moves each code to the running mean of the inputs assigned to
-//    it. "codebook", "ema_cluster_size" and "ema_embed_sum" are Params only so that checkpoints
-//    save them: backward never writes their gradients (they stay exactly zero). Keep the quantizer
-//    in its own Network, which the trainer checkpoints but does NOT hand to the optimizer: AdamW's
-//    decoupled weight decay would otherwise shrink these tensors even with zero gradients.
-//  - ema = false: the codebook gets the codebook-loss gradient and is optimised with the model.
-//    "ema_cluster_size" still tracks usage (for restarts and statistics); give the quantizer's
-//    parameter group weight_decay 0 (GroupRule{"<scope>.", {}, 0.0}) so neither it nor the codebook
-//    is decayed. update() still has to be called (usage counts, restarts).
+//    it. "codebook", "ema_cluster_size" and "ema_embed_sum" are buffers (visit_buffers), not
+//    parameters: checkpoints save them, no optimizer sees them (AdamW's decoupled weight decay
+//    would otherwise shrink them even with zero gradients), and the quantizer has no parameters.
+//  - ema = false: the codebook is the one parameter: it gets the codebook-loss gradient and is
+//    optimised with the model (give it weight_decay 0, GroupRule{"<scope>.", {}, 0.0}, so it is not
+//    decayed). "ema_cluster_size" stays a buffer that tracks usage (for restarts and statistics);
+//    update() still has to be called (usage counts, restarts).
+// Checkpoint names are the same in both modes and as when all three were parameters.
 //
 // One training step: forward (it is const and fills the Cache, training or not), backward,
 // optimizer step, then update(z_e, cache) with the same z_e and cache. backward reads the chosen
@@ -46,6 +46,7 @@
 
 #include "../core/error.hpp"
 #include "../core/layer.hpp"
+#include "../io/checkpoint.hpp"
 
 namespace clam {
 
@@ -112,7 +113,11 @@ class VectorQuantizer {
 
   template <class V>
   void visit_params(V&& v) {
-    v("codebook", codebook_);
+    if (!cfg_.ema) v("codebook", codebook_);
+  }
+  template <class V>
+  void visit_buffers(V&& v) {
+    if (cfg_.ema) v("codebook", codebook_);
     v("ema_cluster_size", cluster_size_);
     if (cfg_.ema) v("ema_embed_sum", embed_sum_);
   }
@@ -251,6 +256,8 @@ class VectorQuantizer {
   }
 
   T aux_loss(const Cache& c) const { return c.commitment_loss + c.codebook_loss; }
+  // backward adds the commitment gradient into dz_e, and the codebook-loss gradient without EMA.
+  bool has_aux_gradient() const { return cfg_.commitment > 0 || !cfg_.ema; }
 
   // EMA update, usage counts and dead-code restarts, from the batch of the last forward.
   void update(const Mat<T>& ze, Cache& c) {
@@ -338,8 +345,19 @@ class VectorQuantizer {
   const Param<T>& codebook() const { return codebook_; }
   const Param<T>& ema_cluster_size() const { return cluster_size_; }
   const Param<T>& ema_embed_sum() const { return embed_sum_; }
-  // The restart generator, so a trainer can checkpoint its state (Rng::state / set_state).
+  // The restart generator (seeding and dead-code restarts draw from it).
   Rng& rng() { return rng_; }
+  // Training state beyond the buffers: the restart generator, as "<prefix>rng", so a resumed run
+  // restarts the same codes the same way (quantizer.hpp, HasTrainingState).
+  void save_state(Checkpoint& ck, const std::string& prefix) const {
+    const auto st = rng_.state();
+    ck.put<std::uint64_t>(prefix + "rng", st.data(), {st.size()});
+  }
+  void load_state(const Checkpoint& ck, const std::string& prefix) {
+    Rng::State st{};
+    ck.get<std::uint64_t>(prefix + "rng", std::span<std::uint64_t>(st), {st.size()});
+    rng_.set_state(st);
+  }
 
  private:
   static constexpr T tiny() { return std::is_same_v<T, float> ? T(1e-12f) : T(1e-12); }

@@ -10,22 +10,32 @@
 
 #include "../core/network.hpp"
 #include "../data/window_sampler.hpp"
+#include "../core/layer.hpp"
 #include "../loss/cosine.hpp"
+#include "../loss/loss.hpp"
 #include "../optim/adam.hpp"
 #include "../optim/clip.hpp"
+#include "../optim/optimizer.hpp"
 #include "progress.hpp"
 
 namespace clam {
 
-template <class Enc, class IdmNet, class FdmNet>
+template <class Enc, class IdmNet, class FdmNet, class Loss = CosineLoss, template <class> class Optim = AdamW>
 class DynamoPretrainer {
  public:
   using T = typename Enc::Scalar;
+  using Optimizer = Optim<T>;
+  CLAM_REQUIRE_LAYER(Enc);
+  CLAM_REQUIRE_LAYER(IdmNet);
+  CLAM_REQUIRE_LAYER(FdmNet);
+  CLAM_REQUIRE_LOSS(Loss, T);
+  CLAM_REQUIRE_OPTIMIZER(Optim<T>, T);
+
   struct Config {
     std::int64_t steps = 10000;
     Index batch_size = 128;
     double cov_weight = 0.04;
-    typename AdamW<T>::Config optim{3e-4, 0.9, 0.999, 1e-8, 1e-3};
+    typename Optimizer::Config optim = detail::optim_defaults<typename Optimizer::Config>(3e-4, 1e-3);
     double clip = 1.0;
     std::uint64_t seed = 0;
     LogOptions log{};
@@ -65,7 +75,7 @@ class DynamoPretrainer {
       fdm_in.bottomRows(L) = z;
       fdm_->forward(fdm_in, pred, cf, ctx);
       target = emb.rightCols(B);  // stop-gradient target
-      const T cos_loss = CosineLoss::forward_backward<T>(pred, target, &g_pred);
+      const T cos_loss = Loss::template forward_backward<T>(pred, target, &g_pred, T(1));
       fdm_->backward(fdm_in, pred, g_pred, &g_fdm_in, cf, ctx);
       g_z = g_fdm_in.bottomRows(L);
       idm_->backward(idm_in, z, g_z, &g_idm_in, ci, ctx);
@@ -75,9 +85,9 @@ class DynamoPretrainer {
       const T cov = covariance_penalty(emb, g_emb, T(cfg_.cov_weight));
       enc_->backward(obs, emb, g_emb, nullptr, ce, ctx);
       if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), enc_->params(), idm_->params(), fdm_->params());
-      oe_.step(enc_->params());
-      oi_.step(idm_->params());
-      of_.step(fdm_->params());
+      oe_.step(enc_->params(), 1.0);
+      oi_.step(idm_->params(), 1.0);
+      of_.step(fdm_->params(), 1.0);
       avg = s == 0 ? cos_loss : 0.98 * avg + 0.02 * cos_loss;
       log.log(s + 1, {double(cos_loss), double(cov)});
     }
@@ -103,7 +113,7 @@ class DynamoPretrainer {
   Network<FdmNet>* fdm_;
   Config cfg_;
   WindowSampler<T> sampler_;
-  AdamW<T> oe_, oi_, of_;
+  Optimizer oe_, oi_, of_;
   Rng rng_;
 };
 

@@ -15,30 +15,16 @@
 #include "../core/error.hpp"
 #include "../data/window_sampler.hpp"
 #include "../io/checkpoint.hpp"
+#include "../loss/loss.hpp"
 #include "../loss/mse.hpp"
 #include "../optim/adam.hpp"
 #include "../optim/clip.hpp"
+#include "../optim/optimizer.hpp"
 #include "../optim/schedule.hpp"
+#include "../quant/quantizer.hpp"
 #include "progress.hpp"
 
 namespace clam {
-
-namespace detail {
-// The reference defaults, applied when the optimizer config has these fields.
-template <class C>
-C optim_defaults(double lr, double wd) {
-  C c{};
-  if constexpr (requires { c.lr; }) c.lr = lr;
-  if constexpr (requires { c.weight_decay; }) c.weight_decay = wd;
-  return c;
-}
-// A VQ codebook updated by EMA is not a gradient parameter.
-template <class Q>
-bool quantizer_uses_optimizer(const Q& q) {
-  if constexpr (requires { q.config().ema; }) return !q.config().ema;
-  return true;
-}
-}  // namespace detail
 
 struct Stage1Stats {
   std::int64_t step = 0;
@@ -50,6 +36,9 @@ class Stage1Trainer {
  public:
   using T = typename Lam::Scalar;
   using Optimizer = Optim<T>;
+  CLAM_REQUIRE_LOSS(Loss, T);
+  CLAM_REQUIRE_RESUMABLE_OPTIMIZER(Optim<T>, T);
+
   struct Config {
     std::int64_t steps = 10000;  // N_C
     Index batch_size = 128, decoder_batch_size = 128;
@@ -105,7 +94,9 @@ class Stage1Trainer {
       action = lam_->template action_pass<Loss>(lab_window_, lab_actions_, cache_, ctx, T(cfg_.beta), true);
     }
     const double f = sched_.factor(step_ - 1);
-    const bool step_quant = detail::quantizer_uses_optimizer(lam_->quantizer().net()) && lam_->quantizer().params().count() > 0;
+    // A quantizer with parameters (a VQ codebook learned by gradient) is stepped with the LAM;
+    // buffers (an EMA codebook) never are.
+    const bool step_quant = lam_->quantizer().params().count() > 0;
     if (cfg_.clip > 0) {
       if (step_quant)
         clip_grad_norm(T(cfg_.clip), lam_->idm().params(), lam_->fdm().params(), lam_->quantizer().params());
@@ -117,7 +108,7 @@ class Stage1Trainer {
     if (step_quant) quant_opt_.step(lam_->quantizer().params(), f);
     if (decoder_step && cfg_.joint) {
       if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), lam_->decoder().params());
-      dec_opt_.step(lam_->decoder().params());
+      dec_opt_.step(lam_->decoder().params(), 1.0);
     }
     const double a = 0.98;
     stats_.step = step_;
@@ -147,7 +138,7 @@ class Stage1Trainer {
       lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
       const T loss = lam_->template action_pass<Loss>(lab_window_, lab_actions_, cache_, ctx, T(cfg_.beta), false);
       if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), lam_->decoder().params());
-      dec_opt_.step(lam_->decoder().params());
+      dec_opt_.step(lam_->decoder().params(), 1.0);
       stats_.action = s == 0 ? loss : 0.98 * stats_.action + 0.02 * loss;
       log.log(s + 1, {stats_.action});
     }
@@ -166,10 +157,7 @@ class Stage1Trainer {
     ck.put<std::int64_t>("trainer.sampler_positions", pos, {4});
     const auto rs = rng_.state();
     ck.put<std::uint64_t>("trainer.rng", rs.data(), {rs.size()});
-    if constexpr (has_restart_rng) {  // VQ dead-code restarts draw from the quantizer's own generator
-      const auto qs = lam_->quantizer().net().rng().state();
-      ck.put<std::uint64_t>("trainer.quantizer_rng", qs.data(), {qs.size()});
-    }
+    if constexpr (HasTrainingState<Quant>) lam_->quantizer().net().save_state(ck, kQuantizerState);
     const double st[3] = {stats_.recon, stats_.aux, stats_.action};
     ck.put<double>("trainer.stats", st, {3});
   }
@@ -183,12 +171,15 @@ class Stage1Trainer {
       throw CheckpointError(ck.source() + ": not a stage-1 training state checkpoint");
     // Read everything first; the model is changed only when all of it is valid.
     std::int64_t pos[4];
-    Rng::State rs{}, qs{};
+    Rng::State rs{};
     double st[3];
     const auto step = ck.get_scalar<std::int64_t>("trainer.step");
     ck.get<std::int64_t>("trainer.sampler_positions", std::span<std::int64_t>(pos, 4), {4});
     ck.get<std::uint64_t>("trainer.rng", std::span<std::uint64_t>(rs), {rs.size()});
-    if constexpr (has_restart_rng) ck.get<std::uint64_t>("trainer.quantizer_rng", std::span<std::uint64_t>(qs), {qs.size()});
+    if constexpr (HasTrainingState<Quant>) {  // validated on a copy: nothing changes if it is bad
+      Quant probe = lam_->quantizer().net();
+      probe.load_state(ck, kQuantizerState);
+    }
     ck.get<double>("trainer.stats", std::span<double>(st, 3), {3});
     Optimizer io = idm_opt_, fo = fdm_opt_, qo = quant_opt_, dop = dec_opt_;
     io.load(ck, "optim.idm.", lam_->idm().params());
@@ -204,15 +195,17 @@ class Stage1Trainer {
     unl_.seek(pos[0], pos[1]);
     lab_.seek(pos[2], pos[3]);
     rng_.set_state(rs);
-    if constexpr (has_restart_rng) lam_->quantizer().net().rng().set_state(qs);
+    if constexpr (HasTrainingState<Quant>) lam_->quantizer().net().load_state(ck, kQuantizerState);
     stats_ = {step, st[0], st[1], st[2]};
   }
   void load(const std::string& path) { load(Checkpoint::read(path)); }
 
  private:
-  // Quantizers with a generator of their own (VectorQuantizer's dead-code restarts) have it saved
-  // with the training state, so a resumed run restarts the same codes the same way.
-  static constexpr bool has_restart_rng = requires(typename Lam::QuantNet& q) { q.rng().state(); };
+  // Quantizers with training state of their own (VectorQuantizer's restart generator) save it
+  // with the training state, so a resumed run restarts the same codes the same way. The prefix
+  // keeps the name of earlier checkpoints: "trainer.quantizer_rng".
+  using Quant = typename Lam::QuantNet;
+  static constexpr const char* kQuantizerState = "trainer.quantizer_";
   Lam* lam_;
   Config cfg_;
   WindowSampler<T> unl_, lab_;

@@ -9,9 +9,12 @@
 
 #include "../core/error.hpp"
 #include "../core/network.hpp"
+#include "../core/layer.hpp"
+#include "../loss/loss.hpp"
 #include "../loss/mse.hpp"
 #include "../optim/adam.hpp"
 #include "../optim/clip.hpp"
+#include "../optim/optimizer.hpp"
 #include "../optim/schedule.hpp"
 #include "progress.hpp"
 
@@ -22,6 +25,10 @@ class SupervisedTrainer {
  public:
   using T = typename Net::Scalar;
   using Optimizer = Optim<T>;
+  CLAM_REQUIRE_LAYER(Net);
+  CLAM_REQUIRE_LOSS(Loss, T);
+  CLAM_REQUIRE_OPTIMIZER(Optim<T>, T);
+
   struct Config {
     std::int64_t steps = 1000;
     Index batch_size = 128;
