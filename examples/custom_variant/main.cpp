@@ -95,7 +95,7 @@ static_assert(clam::QuantizerType<BoundedLatent<float>>);
 int main() {
   using namespace clam;
   // 1. Check the new layer's gradients like the library checks its own.
-  Network<GatedLinear<double>> g({5, 4}, 1);
+  Network<GatedLinear<double>> g({.in = 5, .out = 4}, 1);
   Mat<double> x(5, 3);
   Rng r(2);
   fill_uniform(x, r, -1, 1);
@@ -106,14 +106,11 @@ int main() {
   // 2. The variant: IDM = GatedLinear -> LeakyReLU -> Linear, the custom quantizer, library FDM/decoder.
   using Idm = Sequential<GatedLinear<float>, LeakyRelu<float>, Linear<float>>;
   using Lam = LatentActionModel<Idm, MlpNet<float>, BoundedLatent<float>, MlpNet<float>>;
-  const Index D = 8, A = 3, H = 1, Z = 8;
-  Lam::Config cfg;
-  cfg.obs_dim = D;
-  cfg.act_dim = A;
-  cfg.context = H;
-  cfg.idm = Idm::Config({(H + 2) * D, 64}, {0, 0.2}, {64, Z});
-  cfg.fdm = mlp_config<float>((H + 1) * D + Z, {64, 64}, D, 0.2);
-  cfg.quant = {Z, 3.0};
+  const Index D = 8, A = 3, Z = 8;
+  Lam::Config cfg{.obs_dim = D, .act_dim = A, .context = 1};
+  cfg.idm = Idm::Config({.in = cfg.idm_inputs(), .out = 64}, {.negative_slope = 0.2}, {.in = 64, .out = Z});  // window -> z
+  cfg.fdm = mlp_config<float>(cfg.fdm_inputs(Z), {64, 64}, D, 0.2);                                         // [context; z] -> o_{t+1}
+  cfg.quant = {.latent_dim = Z, .scale = 3.0};
   cfg.decoder = mlp_config<float>(Z, {64, 64}, A, 0.2);
   Lam lam(cfg, 0);
 
@@ -140,7 +137,7 @@ int main() {
   // 5. How well does the IDM + decoder recover the expert's true actions?
   typename Lam::Cache c;
   Mat<float> w, a_true, a_hat;
-  WindowSampler<float> ws(expert, H);
+  WindowSampler<float> ws(expert, cfg.context);
   std::vector<Index> ids(static_cast<std::size_t>(ws.size()));
   for (Index i = 0; i < ws.size(); ++i) ids[static_cast<std::size_t>(i)] = i;
   ws.gather(ids, w, &a_true);
@@ -151,8 +148,9 @@ int main() {
 
   // 6. The controller side: z = pi(o), a = p(z), allocation-free.
   Normalizer<float> identity_obs(D), identity_act(A);
-  RuntimePolicy<MlpNet<float>, MlpNet<float>> runtime({D, A, Z, 1, false, false}, identity_obs, identity_act, std::move(policy),
-                                                      Network<MlpNet<float>>(lam.decoder()));
+  RuntimePolicy<MlpNet<float>, MlpNet<float>> runtime(
+      {.obs_dim = D, .act_dim = A, .latent_dim = Z, .chunk = 1, .open_loop_chunk = false, .normalize_actions = false}, identity_obs,
+      identity_act, std::move(policy), Network<MlpNet<float>>(lam.decoder()));
   std::vector<float> obs(expert.observations().col(0).data(), expert.observations().col(0).data() + D), act(A);
   runtime.act(obs, act);
   std::printf("act(o_0) = [%.3f, %.3f, %.3f]\n", act[0], act[1], act[2]);

@@ -54,7 +54,7 @@ template <class T>
 using Model = clam::Sequential<clam::Linear<T>, ScaledTanh<T>, clam::Linear<T>>;
 template <class T>
 typename Model<T>::Config model_config() {
-  return typename Model<T>::Config({3, 8}, {8}, {8, 2});
+  return typename Model<T>::Config({.in = 3, .out = 8}, {.features = 8}, {.in = 8, .out = 2});
 }
 
 static int failures = 0;
@@ -66,7 +66,7 @@ static void expect(bool ok, const char* what) {
 int main() {
   // 1. Gradient checks in double: the layer alone (with a non-trivial scale), then the whole model.
   {
-    clam::Network<ScaledTanh<double>> layer(ScaledTanh<double>::Config{5}, 1);
+    clam::Network<ScaledTanh<double>> layer(ScaledTanh<double>::Config{.features = 5}, 1);
     clam::Rng r(2);
     clam::fill_uniform(layer.params().value_vector(), r, 0.5, 1.5);
     clam::Mat<double> x(5, 4);
@@ -93,7 +93,7 @@ int main() {
   clam::fill_uniform(x, r, -1, 1);
   target.row(0) = (x.row(0) - x.row(1)).array().tanh().matrix();
   target.row(1) = 0.5f * x.row(2);
-  clam::AdamW<float> opt({1e-2});
+  clam::AdamW<float> opt({.lr = 1e-2});
   Model<float>::Cache cache;
   const auto ctx = clam::Context::eval();
   float first = 0, last = 0;
@@ -118,7 +118,7 @@ int main() {
     ck.write(path);
   }
   clam::Network<Model<float>> loaded(model_config<float>(), 99);
-  clam::AdamW<float> loaded_opt({1e-2});
+  clam::AdamW<float> loaded_opt({.lr = 1e-2});
   const auto ck = clam::Checkpoint::read(path);
   clam::load_parameters(ck, "model.", loaded.params());
   loaded_opt.load(ck, "opt.", loaded.params());

@@ -13,19 +13,38 @@ using Net = MlpNet<float>;
 using Latent = RuntimePolicy<Net, Net>;
 
 namespace {
-Latent make_policy(std::uint64_t seed, Index chunk = 1) {
+// The parts of a latent run-time policy, kept so a test can compute what act() must return.
+struct Parts {
+  Network<Net> pol, dec;
+  Normalizer<float> on, an;
+};
+Parts make_parts(std::uint64_t seed, Index chunk) {
   MlpSizes s = MlpSizes::controller(11, 3);
   s.chunk = chunk;
-  Network<Net> pol(mlp_policy_config<float>(s, 8), seed);
-  Network<Net> dec(mlp_config<float>(8, {64, 64}, 3, 0.2), seed + 1);
+  Parts p{Network<Net>(mlp_policy_config<float>(s, 8), seed), Network<Net>(mlp_config<float>(8, {64, 64}, 3, 0.2), seed + 1), {}, {}};
   Mat<float> obs(11, 50), act(3, 50);
   Rng r(seed);
   fill_normal(obs, r, 2.0, 3.0);
   fill_normal(act, r, -1.0, 0.5);
-  Normalizer<float> on, an;
-  on.fit(obs);
-  an.fit(act);
-  return Latent({11, 3, 8, chunk, false, true}, on, an, std::move(pol), std::move(dec));
+  p.on.fit(obs);
+  p.an.fit(act);
+  return p;
+}
+Latent make_policy(std::uint64_t seed, Index chunk = 1, bool open_loop = false) {
+  Parts p = make_parts(seed, chunk);
+  return Latent({.obs_dim = 11, .act_dim = 3, .latent_dim = 8, .chunk = chunk, .open_loop_chunk = open_loop, .normalize_actions = true}, p.on,
+                p.an, std::move(p.pol), std::move(p.dec));
+}
+// What act() must give for step k of the chunk planned from observation o: a = denorm(dec(pi(norm(o))[k])).
+std::vector<float> expected(const Parts& p, const std::vector<float>& o, Index k) {
+  Mat<float> x = Eigen::Map<const Mat<float>>(o.data(), 11, 1), plan, z, a;
+  p.on.normalize(x);
+  typename Net::Cache c;
+  p.pol.forward(x, plan, c, Context::eval());
+  z = plan.middleRows(k * 8, 8);
+  p.dec.forward(z, a, c, Context::eval());
+  p.an.denormalize(a);
+  return std::vector<float>(a.data(), a.data() + 3);
 }
 std::string tmp(const char* name) { return (std::filesystem::temp_directory_path() / name).string(); }
 }  // namespace
@@ -64,7 +83,43 @@ TEST_CASE("act() allocates nothing after construction") {
   }
 }
 
-TEST_CASE("bounds are enforced and chunks execute as configured") {
+TEST_CASE("chunks execute as configured: open loop runs the whole plan, first-step-only re-plans, reset drops the plan") {
+  const Index chunk = 3;
+  const Parts parts = make_parts(8, chunk);
+  Rng r(3);
+  std::vector<std::vector<float>> obs(8, std::vector<float>(11));
+  for (auto& o : obs)
+    for (auto& v : o) v = float(r.normal(1, 3));
+  std::vector<float> a(3);
+  auto near = [](const std::vector<float>& x, const std::vector<float>& y) {
+    for (std::size_t i = 0; i < x.size(); ++i)
+      if (std::abs(x[i] - y[i]) > 1e-5f * (1 + std::abs(y[i]))) return false;
+    return true;
+  };
+  {  // Open loop: steps 0, 1, 2 of the plan from obs[0] (later observations are not looked at), then a new plan.
+    auto p = make_policy(8, chunk, true);
+    for (int t = 0; t < 7; ++t) {
+      INFO("open loop, call " << t);
+      p.act(obs[t], a);
+      CHECK(near(a, expected(parts, obs[t - t % chunk], t % chunk)));
+    }
+    // reset() drops the rest of the plan: the next call plans from its own observation.
+    p.reset();
+    p.act(obs[7], a);
+    CHECK(near(a, expected(parts, obs[7], 0)));
+  }
+  {  // First step only: every call plans from its observation and executes step 0.
+    auto p = make_policy(8, chunk, false);
+    for (int t = 0; t < 5; ++t) {
+      INFO("first step only, call " << t);
+      p.act(obs[t], a);
+      CHECK(near(a, expected(parts, obs[t], 0)));
+      CHECK_FALSE(near(a, expected(parts, obs[t], 1)));  // the steps of a plan differ, so the check can tell them apart
+    }
+  }
+}
+
+TEST_CASE("bounds are enforced") {
   auto p = make_policy(5);
   Vec<float> lo = Vec<float>::Constant(3, -0.1f), hi = Vec<float>::Constant(3, 0.1f);
   p.set_action_bounds(lo, hi);

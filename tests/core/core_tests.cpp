@@ -120,7 +120,7 @@ TEST_CASE("Rng: uniform / normal / below have the right moments and ranges") {
 
 namespace {
 using Seq = Sequential<Linear<float>, Relu<float>, Linear<float>, Tanh<float>, Linear<float>>;
-Seq::Config seq_config() { return Seq::Config({3, 5}, {}, {5, 7}, {}, {7, 2, false}); }
+Seq::Config seq_config() { return Seq::Config({.in = 3, .out = 5}, {}, {.in = 5, .out = 7}, {}, {.in = 7, .out = 2, .bias = false}); }
 
 struct Dup {
   using Scalar = float;
@@ -339,7 +339,7 @@ static_assert(!Layer<Embedding<float>> && HasParameters<Embedding<float>>);
 TEST_CASE("Layer concept: a conforming user type composes with Sequential and Network") {
   using S = Sequential<Linear<float>, concept_checks::Good>;
   static_assert(Layer<S>);
-  Network<S> net(S::Config({2, 1}, {}), 1);
+  Network<S> net(S::Config({.in = 2, .out = 1}, {}), 1);
   CHECK(net.params().entries().size() == 2);
   CHECK(net.out_features() == 1);
 }
@@ -347,7 +347,7 @@ TEST_CASE("Layer concept: a conforming user type composes with Sequential and Ne
 // ---------------------------------------------------------------- Embedding, concat / split
 
 TEST_CASE("Embedding: forward picks columns, backward accumulates (finite differences)") {
-  Network<Embedding<double>> net(Embedding<double>::Config{6, 4}, 3);
+  Network<Embedding<double>> net(Embedding<double>::Config{.num = 6, .dim = 4}, 3);
   auto& emb = net.net();
   CHECK(net.params().entries().size() == 1);
   CHECK(net.params().entries()[0].name == "weight");
@@ -417,7 +417,7 @@ TEST_CASE("concat_features / split_features round trip") {
 
 TEST_CASE("Network: copy assignment between different shapes takes the source's layout") {
   using M = Mlp<float>;
-  Network<M> small(M::Config{4, {8}, 2}, 1), big(M::Config{4, {16, 16}, 2}, 2);
+  Network<M> small(M::Config{.in = 4, .hidden = {8}, .out = 2}, 1), big(M::Config{.in = 4, .hidden = {16, 16}, .out = 2}, 2);
   big = small;  // the layers (and their parameter views) shrink; the buffer is rebuilt
   REQUIRE(big.params().buffer_size() == small.params().buffer_size());
   CHECK(big.net().depth() == 2);
@@ -428,7 +428,7 @@ TEST_CASE("Network: copy assignment between different shapes takes the source's 
   small.forward(x, ys, cs, Context::eval());
   big.forward(x, yb, cb, Context::eval());
   CHECK(ys == yb);
-  Network<M> grow(M::Config{4, {2}, 2}, 3);
+  Network<M> grow(M::Config{.in = 4, .hidden = {2}, .out = 2}, 3);
   grow = big;
   CHECK(grow.params().buffer_size() == big.params().buffer_size());
   grow.forward(x, yb, cb, Context::eval());

@@ -38,7 +38,7 @@ TEST_CASE("the counters see allocations (self-test)") {
 
 TEST_CASE("Mlp<float> inference at batch 1 allocates nothing after warm-up") {
   using Net = Mlp<float>;
-  Network<Net> net(Net::Config{12, {64, 64}, 4, {0, 0.2}, OutputActivation::tanh}, 1);
+  Network<Net> net(Net::Config{.in = 12, .hidden = {64, 64}, .out = 4, .activation = {.negative_slope = 0.2}, .output = OutputActivation::tanh}, 1);
   Mat<float> x(12, 1), y;
   Rng r(2);
   fill_uniform(x, r, -1, 1);
@@ -64,7 +64,7 @@ TEST_CASE("Mlp<float> inference at batch 1 allocates nothing after warm-up") {
 
 TEST_CASE("Mlp<float> inference at batch 32 allocates nothing after warm-up") {
   using Net = Mlp<float>;
-  Network<Net> net(Net::Config{12, {64, 64}, 4}, 1);
+  Network<Net> net(Net::Config{.in = 12, .hidden = {64, 64}, .out = 4}, 1);
   Mat<float> x(12, 32), y;
   Rng r(3);
   fill_uniform(x, r, -1, 1);
@@ -102,7 +102,7 @@ TEST_CASE("TransformerEncoderLayer<float> inference allocates nothing after warm
 
 TEST_CASE("Transformer encoder stack and single-token decoding allocate nothing after warm-up") {
   using S = Stack<TransformerEncoderLayer<float>>;
-  S::Config cfg{2, {16, 2, 32, 0.0, FfnActivation::relu, true, true}};
+  S::Config cfg{.count = 2, .block = {.dim = 16, .heads = 2, .ff_dim = 32, .dropout = 0.0, .activation = FfnActivation::relu, .norm_first = true, .causal = true}};
   Network<S> net(cfg, 6);
   Mat<float> x(16, 6), y;
   Rng r(5);
@@ -116,7 +116,7 @@ TEST_CASE("Transformer encoder stack and single-token decoding allocate nothing 
 
 TEST_CASE("TransformerDecoderLayer<float> inference (cross-attention) allocates nothing after warm-up") {
   using D = TransformerDecoderLayer<float>;
-  Network<D> net(D::Config{32, 4, 64, 0.1, FfnActivation::gelu}, 7);
+  Network<D> net(D::Config{.dim = 32, .heads = 4, .ff_dim = 64, .dropout = 0.1, .activation = FfnActivation::gelu}, 7);
   const Index L = 4, S = 6, B = 2;
   Mat<float> x(32, B * L), mem(32, B * S), y;
   Rng r(6);
@@ -133,7 +133,7 @@ TEST_CASE("TransformerDecoderLayer<float> inference (cross-attention) allocates 
 
 TEST_CASE("a training step (forward + backward, dropout) allocates nothing after warm-up") {
   using E = TransformerEncoderLayer<float>;
-  Network<E> net(E::Config{32, 4, 64, 0.1, FfnActivation::gelu, false}, 8);
+  Network<E> net(E::Config{.dim = 32, .heads = 4, .ff_dim = 64, .dropout = 0.1, .activation = FfnActivation::gelu, .norm_first = false}, 8);
   const Index L = 8, B = 2;
   Mat<float> x(32, B * L), y, dy, dx;
   Rng r(7), drop(8);
@@ -153,7 +153,7 @@ TEST_CASE("a training step (forward + backward, dropout) allocates nothing after
            }
          }));
   using M = Mlp<float>;
-  Network<M> mlp(M::Config{12, {64, 64}, 4}, 1);
+  Network<M> mlp(M::Config{.in = 12, .hidden = {64, 64}, .out = 4}, 1);
   Mat<float> mx(12, 16), my, mdy = Mat<float>::Ones(4, 16), mdx;
   fill_uniform(mx, r, -1, 1);
   M::Cache mc;

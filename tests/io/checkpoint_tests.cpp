@@ -202,14 +202,14 @@ TEST_CASE("Checkpoint: file round trip is bitwise (every dtype, odd shapes, spec
 TEST_CASE("Checkpoint: parameters and optimizer state (AdamW, Sgd) round trip bitwise and continue identically") {
   TempDir dir;
   Network<Small> net(small_config(), 1);
-  AdamW<float> opt({1e-2, 0.9, 0.999, 1e-8, 0.05});
+  AdamW<float> opt({.lr = 1e-2, .beta1 = 0.9, .beta2 = 0.999, .eps = 1e-8, .weight_decay = 0.05});
   opt.add_group({"2.", 3e-3, 0.0});
   for (int s = 0; s < 3; ++s) step_once(net, opt, 100 + s);
   const std::string path = dir.file("model.ckpt");
   save_all(path, net, opt);
 
   Network<Small> fresh(small_config(), 999);  // different initial values
-  AdamW<float> fresh_opt({1e-2, 0.9, 0.999, 1e-8, 0.05});
+  AdamW<float> fresh_opt({.lr = 1e-2, .beta1 = 0.9, .beta2 = 0.999, .eps = 1e-8, .weight_decay = 0.05});
   fresh_opt.add_group({"2.", 3e-3, 0.0});  // groups are configuration, not state
   CHECK_FALSE(unchanged(fresh.params(), snapshot(net.params())));
   load_all(path, fresh, fresh_opt);
@@ -222,7 +222,7 @@ TEST_CASE("Checkpoint: parameters and optimizer state (AdamW, Sgd) round trip bi
 
   // Sgd with momentum: the momentum buffer is the state.
   Network<Small> a(small_config(), 2), b(small_config(), 3);
-  Sgd<float> sa({0.1, 0.9}), sb({0.1, 0.9});
+  Sgd<float> sa({.lr = 0.1, .momentum = 0.9}), sb({.lr = 0.1, .momentum = 0.9});
   step_once(a, sa, 1);
   step_once(a, sa, 2);
   save_all(dir.file("sgd.ckpt"), a, sa);
@@ -247,7 +247,7 @@ TEST_CASE("Checkpoint: parameters and optimizer state (AdamW, Sgd) round trip bi
 
 namespace {
 using Drop = Sequential<Linear<float>, Relu<float>, Dropout<float>, Linear<float>>;
-Drop::Config drop_config() { return Drop::Config({6, 24}, {}, {0.2}, {24, 3}); }
+Drop::Config drop_config() { return Drop::Config({.in = 6, .out = 24}, {}, {.p = 0.2}, {.in = 24, .out = 3}); }
 
 struct Trainer {
   Network<Drop> net{drop_config(), 11};
@@ -336,7 +336,7 @@ TEST_CASE("resume == uninterrupted: 2N steps equal N steps, checkpoint to a file
 namespace {
 // The small checkpoint of the sweep: Linear(3 -> 2) and its AdamW state after one step.
 struct SweepModel {
-  Network<Linear<float>> net{Linear<float>::Config{3, 2}, 5};
+  Network<Linear<float>> net{Linear<float>::Config{.in = 3, .out = 2}, 5};
   AdamW<float> opt;
   SweepModel() { step_once(net, opt, 1); }
 };
@@ -432,7 +432,7 @@ TEST_CASE("specific errors: wrong shape, wrong dtype, wrong version, missing ten
   const Bytes file = read_bytes(path);
 
   SUBCASE("wrong shape: Linear(3->2) into Linear(4->2)") {
-    Network<Linear<float>> other(Linear<float>::Config{4, 2}, 1);
+    Network<Linear<float>> other(Linear<float>::Config{.in = 4, .out = 2}, 1);
     const auto snap = snapshot(other.params());
     expect_checkpoint_error([&] { load_parameters(Checkpoint::read(path), "model.", other.params()); },
                             {path, "'model.weight'", "(2, 3)", "(2, 4)"});
@@ -458,7 +458,7 @@ TEST_CASE("specific errors: wrong shape, wrong dtype, wrong version, missing ten
     CHECK_THROWS_AS(of.load(ck, "opt.", src.net.params()), CheckpointError);
   }
   SUBCASE("optimizer state of the wrong size") {
-    Network<Linear<float>> big(Linear<float>::Config{20, 2}, 1);
+    Network<Linear<float>> big(Linear<float>::Config{.in = 20, .out = 2}, 1);
     AdamW<float> o;
     const Bytes before = optimizer_bytes(o);
     expect_checkpoint_error([&] { o.load(Checkpoint::read(path), "opt.", big.params()); }, {path, "'opt.m'", "(32)"});
@@ -469,18 +469,18 @@ TEST_CASE("specific errors: wrong shape, wrong dtype, wrong version, missing ten
     ck.put<float>("model.bias", std::vector<float>(3, 1.0f).data(), {3, 1});  // weight fine, bias wrong
     const std::string p2 = dir.file("bias.ckpt");
     ck.write(p2);
-    Network<Linear<float>> other(Linear<float>::Config{3, 2}, 8);
+    Network<Linear<float>> other(Linear<float>::Config{.in = 3, .out = 2}, 8);
     const auto snap = snapshot(other.params());
     expect_checkpoint_error([&] { load_parameters(Checkpoint::read(p2), "model.", other.params()); }, {p2, "'model.bias'"});
     CHECK(unchanged(other.params(), snap));
   }
   SUBCASE("wrong dtype: a float64 checkpoint into a float32 model") {
-    Network<Linear<double>> dnet(Linear<double>::Config{3, 2}, 1);
+    Network<Linear<double>> dnet(Linear<double>::Config{.in = 3, .out = 2}, 1);
     Checkpoint ck;
     save_parameters(ck, "model.", dnet.params());
     const std::string p2 = dir.file("f64.ckpt");
     ck.write(p2);
-    Network<Linear<float>> fnet(Linear<float>::Config{3, 2}, 2);
+    Network<Linear<float>> fnet(Linear<float>::Config{.in = 3, .out = 2}, 2);
     const auto snap = snapshot(fnet.params());
     expect_checkpoint_error([&] { load_parameters(Checkpoint::read(p2), "model.", fnet.params()); },
                             {p2, "'model.", "float64", "float32"});
@@ -500,7 +500,7 @@ TEST_CASE("specific errors: wrong shape, wrong dtype, wrong version, missing ten
     ck.put<float>("model.weight", src.net.params().values(), {2, 3});
     const std::string p2 = dir.file("missing.ckpt");
     ck.write(p2);
-    Network<Linear<float>> other(Linear<float>::Config{3, 2}, 3);
+    Network<Linear<float>> other(Linear<float>::Config{.in = 3, .out = 2}, 3);
     const auto snap = snapshot(other.params());
     expect_checkpoint_error([&] { load_parameters(Checkpoint::read(p2), "model.", other.params()); }, {p2, "missing tensor 'model.bias'"});
     CHECK(unchanged(other.params(), snap));

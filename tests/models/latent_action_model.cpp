@@ -2,6 +2,7 @@
 // with joint training decode actions almost perfectly; gradients of the composed passes are right;
 // training resumes exactly from a checkpoint.
 #include <clam/models/mlp_variant.hpp>
+#include <clam/quant/fsq.hpp>
 #include <clam/quant/vector_quantizer.hpp>
 #include <clam/nn/gradient_check.hpp>
 #include <clam/train/metrics.hpp>
@@ -17,15 +18,8 @@ using namespace clam;
 
 namespace {
 MlpSizes small_sizes() {
-  MlpSizes s;
-  s.obs_dim = 8;
-  s.act_dim = 3;
-  s.context = 1;
-  s.latent_dim = 8;
-  s.idm_hidden = s.fdm_hidden = {64, 64};
-  s.decoder_embedding = 64;
-  s.decoder_hidden = {64};
-  return s;
+  return {.obs_dim = 8, .act_dim = 3, .context = 1, .latent_dim = 8, .idm_hidden = {64, 64}, .fdm_hidden = {64, 64},
+          .decoder_embedding = 64, .decoder_hidden = {64}};
 }
 template <class Lam>
 double decoded_r2(Lam& lam, const TrajectoryDataset<float>& d) {
@@ -67,7 +61,7 @@ TEST_CASE("gradients of the composed reconstruction and action passes") {
   s.decoder_hidden = {5};
   s.latent_dim = 3;
   for (bool gaussian : {false, true}) {
-    auto cfg = mlp_lam_config<double, Continuous>(s, typename Continuous<double>::Config{3, gaussian, 0.1});
+    auto cfg = mlp_lam_config<double, Continuous>(s, typename Continuous<double>::Config{.latent_dim = 3, .gaussian = gaussian, .kl_weight = 0.1});
     Lam lam(cfg, 3);
     Rng r(4);
     Mat<double> w(lam.window_rows(), 5), a(3, 5);
@@ -183,10 +177,83 @@ TEST_CASE("stage 1 with a VQ latent resumes exactly, dead-code restarts included
   Stage1Trainer<Lam> tb(b, unl, lab, tc);
   tb.load(path);
   tb.run();
+  CHECK(a.quantizer().net().restarts() > 0);
+  CHECK(a.quantizer().params().count() == 0);  // the EMA codebook is a buffer
   for (auto [pa, pb] : {std::pair{&a.idm().params(), &b.idm().params()}, {&a.fdm().params(), &b.fdm().params()},
-                        {&a.quantizer().params(), &b.quantizer().params()}, {&a.decoder().params(), &b.decoder().params()}})
+                        {&a.quantizer().buffers(), &b.quantizer().buffers()}, {&a.decoder().params(), &b.decoder().params()}})
     CHECK(std::equal(pa->values(), pa->values() + pa->buffer_size(), pb->values()));
+  // The buffers keep the checkpoint names they had as parameters, and the restart generator is
+  // saved by the quantizer's own hook under its earlier name.
+  const Checkpoint ck = Checkpoint::read(path);
+  for (const char* n : {"lam.quantizer.codebook", "lam.quantizer.ema_cluster_size", "lam.quantizer.ema_embed_sum", "trainer.quantizer_rng"})
+    CHECK_MESSAGE(ck.has(n), n);
   std::filesystem::remove(path);
+}
+
+namespace {
+// A quantizer (identity) that counts its backward calls; NoAux also says it has no auxiliary
+// gradient, the other relies on the default (it may have one).
+template <class T>
+struct CountingLatent : NoParameters {
+  using Scalar = T;
+  static constexpr bool is_discrete = false;
+  struct Config {
+    Index latent_dim = 0;
+  };
+  struct Cache {};
+  explicit CountingLatent(const Config& c) : cfg(c) {}
+  Index in_features() const { return cfg.latent_dim; }
+  Index out_features() const { return cfg.latent_dim; }
+  void forward(const Mat<T>& ze, Mat<T>& z, Cache&, const Context&) const { z = ze; }
+  void backward(const Mat<T>&, const Mat<T>&, const Mat<T>& dz, Mat<T>* dze, Cache&, const Context&) {
+    ++calls;
+    if (dze) *dze = dz;
+  }
+  T aux_loss(const Cache&) const { return T(0); }
+  void update(const Mat<T>&, Cache&) {}
+  Config cfg;
+  static inline int calls = 0;
+};
+template <class T>
+struct CountingLatentNoAux : CountingLatent<T> {
+  using CountingLatent<T>::CountingLatent;
+  bool has_aux_gradient() const { return false; }
+};
+}  // namespace
+
+TEST_CASE("the joint action pass back-propagates once through a quantizer without an auxiliary gradient") {
+  using Net = MlpNet<double>;
+  auto run = [&]<class Q>(Q*) {
+    using Lam = LatentActionModel<Net, Net, Q, Net>;
+    typename Lam::Config cfg;
+    cfg.obs_dim = 4;
+    cfg.act_dim = 2;
+    cfg.context = 1;
+    cfg.quant = {.latent_dim = 3};
+    cfg.idm = mlp_config<double>(cfg.idm_inputs(), {8}, 3, 0.2);
+    cfg.fdm = mlp_config<double>(cfg.fdm_inputs(3), {8}, 4, 0.2);
+    cfg.decoder = mlp_config<double>(3, {8}, 2, 0.2);
+    Lam lam(cfg, 1);
+    Rng r(2);
+    Mat<double> w(lam.window_rows(), 5), a(2, 5);
+    fill_uniform(w, r, -1, 1);
+    fill_uniform(a, r, -1, 1);
+    typename Lam::Cache c;
+    lam.zero_grad();
+    Q::calls = 0;
+    lam.action_pass(w, a, c, Context::eval(), 1.0, true);
+    return std::pair{Q::calls, std::vector<double>(lam.idm().params().grads(), lam.idm().params().grads() + lam.idm().params().buffer_size())};
+  };
+  const auto [slow_calls, slow_grad] = run((CountingLatent<double>*)nullptr);
+  const auto [fast_calls, fast_grad] = run((CountingLatentNoAux<double>*)nullptr);
+  CHECK(slow_calls == 2);  // the default: backward with a zero upstream gradient is subtracted
+  CHECK(fast_calls == 1);
+  CHECK(slow_grad == fast_grad);  // and both give the action term's gradient exactly
+  CHECK_FALSE(quantizer_has_aux_gradient(Continuous<float>({.latent_dim = 2})));
+  CHECK(quantizer_has_aux_gradient(Continuous<float>({.latent_dim = 2, .gaussian = true, .kl_weight = 0.1})));
+  CHECK_FALSE(quantizer_has_aux_gradient(Fsq<float>({.levels = {3, 3}})));
+  CHECK(quantizer_has_aux_gradient(VectorQuantizer<float>({.latent_dim = 2})));
+  CHECK_FALSE(quantizer_has_aux_gradient(VectorQuantizer<float>({.latent_dim = 2, .commitment = 0.0})));
 }
 
 TEST_CASE("configuration errors name the mismatch") {

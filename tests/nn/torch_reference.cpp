@@ -206,7 +206,7 @@ TEST_CASE("PyTorch reference: MultiHeadAttention self, causal, key padding") {
 TEST_CASE("PyTorch reference: MultiHeadAttention cross-attention") {
   using A = MultiHeadAttention<double>;
   const std::string c = "mha_cross";
-  Network<A> net(A::Config{8, 2}, 0);
+  Network<A> net(A::Config{.dim = 8, .heads = 2}, 0);
   load_state(c, net.params());
   const M x = load_cols(c, "x", 8), mem = load_cols(c, "memory", 8);
   REQUIRE(x.cols() == 12);
@@ -240,7 +240,7 @@ TEST_CASE("PyTorch reference: TransformerDecoderLayer post-norm, causal self-att
   const auto mask = load(c, "tgt_mask");
   for (std::size_t q = 0; q < 4; ++q)
     for (std::size_t k = 0; k < 4; ++k) CHECK(mask(q, k) == (k > q ? 1.0 : 0.0));
-  Network<D> net(D::Config{8, 2, 16, 0.0, FfnActivation::gelu, false, true}, 0);
+  Network<D> net(D::Config{.dim = 8, .heads = 2, .ff_dim = 16, .dropout = 0.0, .activation = FfnActivation::gelu, .norm_first = false, .causal = true}, 0);
   load_state(c, net.params());
   const M x = load_cols(c, "x", 8), mem = load_cols(c, "memory", 8);
   Context ctx = Context::eval(4);
@@ -287,7 +287,7 @@ TEST_CASE("PyTorch reference: MSE, cosine and cross-entropy losses") {
 
 TEST_CASE("fully masked queries: clam gives a zero attention row (PyTorch: NaN)") {
   using A = MultiHeadAttention<double>;
-  Network<A> net(A::Config{8, 2}, 3);
+  Network<A> net(A::Config{.dim = 8, .heads = 2}, 3);
   Rng r(4);
   fill_uniform(net.params().value_vector(), r, -0.5, 0.5);
   M x(8, 10), y;

@@ -84,7 +84,7 @@ TEST_CASE("Sgd: plain, dampening, Nesterov, and the lr factor of a schedule") {
   {
     ToyNet t;
     t.set(1.0, 2.0, 3.0);
-    Sgd<double> opt({0.5});
+    Sgd<double> opt({.lr = 0.5});
     t.grad(0.2, -0.4, 1.0);
     opt.step(t.params(), /*lr_factor*/ 0.5);  // effective lr 0.25
     check_close(t.w(0), 1.0 - 0.25 * 0.2);
@@ -95,7 +95,7 @@ TEST_CASE("Sgd: plain, dampening, Nesterov, and the lr factor of a schedule") {
     // Nesterov: buf as above, update direction d + momentum * buf.
     ToyNet t;
     t.set(1.0, 0.0, 0.0);
-    Sgd<double> opt({0.1, 0.9, 0.0, 0.0, true});
+    Sgd<double> opt({.lr = 0.1, .momentum = 0.9, .dampening = 0.0, .weight_decay = 0.0, .nesterov = true});
     t.grad(1.0, 0.0, 0.0);
     opt.step(t.params());  // buf = 1; dir = 1 + 0.9*1 = 1.9; p = 1 - 0.19 = 0.81
     check_close(t.w(0), 0.81);
@@ -107,7 +107,7 @@ TEST_CASE("Sgd: plain, dampening, Nesterov, and the lr factor of a schedule") {
     // Dampening 0.5: the first buffer is d itself (PyTorch), later ones mix in (1 - 0.5) d.
     ToyNet t;
     t.set(0.0, 0.0, 0.0);
-    Sgd<double> opt({1.0, 0.5, 0.5});
+    Sgd<double> opt({.lr = 1.0, .momentum = 0.5, .dampening = 0.5});
     t.grad(1.0, 0.0, 0.0);
     opt.step(t.params());  // buf = 1; p = -1
     check_close(t.w(0), -1.0);
@@ -164,7 +164,7 @@ TEST_CASE("Adam (L2 weight decay): first two steps by hand") {
 TEST_CASE("AdamW (decoupled weight decay): first two steps by hand") {
   ToyNet t;
   t.set(1.0, -2.0, 0.5);
-  AdamW<double> opt({0.01, 0.9, 0.999, 1e-8, 0.1});
+  AdamW<double> opt({.lr = 0.01, .beta1 = 0.9, .beta2 = 0.999, .eps = 1e-8, .weight_decay = 0.1});
   // Step 1: p *= 1 - lr wd = 0.999 first, then the Adam step on the raw gradient (|g| / (|g| + eps)):
   //   w0: 0.999 - 0.01 * 0.5 / (0.5 + 1e-8)      ~ 0.989
   //   w1: -1.998 - 0.01 * 0.25 / (0.25 + 1e-8)   ~ -2.008
@@ -248,11 +248,11 @@ void torch_case(const std::string& name, Opt& opt, const char* state1, const cha
 }  // namespace
 
 TEST_CASE("Adam, AdamW and SGD match torch.optim for three steps (PyTorch fixtures)") {
-  Adam<double> adam({1e-2, 0.9, 0.999, 1e-8, 0.1});
+  Adam<double> adam({.lr = 1e-2, .beta1 = 0.9, .beta2 = 0.999, .eps = 1e-8, .weight_decay = 0.1});
   torch_case("adam", adam, "exp_avg", "exp_avg_sq");
-  AdamW<double> adamw({1e-2, 0.9, 0.999, 1e-8, 0.1});
+  AdamW<double> adamw({.lr = 1e-2, .beta1 = 0.9, .beta2 = 0.999, .eps = 1e-8, .weight_decay = 0.1});
   torch_case("adamw", adamw, "exp_avg", "exp_avg_sq");
-  Sgd<double> sgd({0.1, 0.9, 0.0, 0.01});
+  Sgd<double> sgd({.lr = 0.1, .momentum = 0.9, .dampening = 0.0, .weight_decay = 0.01});
   torch_case("sgd_momentum", sgd, "momentum_buffer", nullptr);
 }
 
@@ -294,7 +294,7 @@ TEST_CASE("LrSchedule: constant, linear warm-up, warm-up + cosine") {
   // The factor scales the optimizer's rate: SGD with lr 1 and factor(5) = 0.6 moves by 0.6 g.
   ToyNet t;
   t.set(0, 0, 0);
-  Sgd<double> opt({1.0});
+  Sgd<double> opt({.lr = 1.0});
   t.grad(1, 1, 1);
   opt.step(t.params(), cs.factor(5));
   check_close(t.w(0), -0.6, 1e-12);
@@ -307,7 +307,7 @@ TEST_CASE("param groups: lr and weight decay by name prefix, first match wins") 
     // Default lr 0.1 / wd 0.01; "norm." gets lr 0.5 and no decay; "body.weight" keeps the defaults.
     ToyNet t;
     t.set(1.0, -1.0, 2.0);
-    Sgd<double> opt({0.1, 0.0, 0.0, 0.01});
+    Sgd<double> opt({.lr = 0.1, .momentum = 0.0, .dampening = 0.0, .weight_decay = 0.01});
     opt.add_group({"norm.", 0.5, 0.0});
     opt.add_group({"norm", 9.0, 9.0});  // never reached: "norm." matched first
     t.grad(1.0, 1.0, 1.0);
@@ -320,7 +320,7 @@ TEST_CASE("param groups: lr and weight decay by name prefix, first match wins") 
     // A rule may set only one of the two: here only wd (lr stays the default).
     ToyNet t;
     t.set(1.0, 1.0, 1.0);
-    Sgd<double> opt({0.1, 0.0, 0.0, 0.0});
+    Sgd<double> opt({.lr = 0.1, .momentum = 0.0, .dampening = 0.0, .weight_decay = 0.0});
     opt.add_group({"body", std::nullopt, 1.0});
     t.grad(0.0, 0.0, 0.0);
     opt.step(t.params());
@@ -331,7 +331,7 @@ TEST_CASE("param groups: lr and weight decay by name prefix, first match wins") 
     // AdamW: no decay on norm parameters, a smaller lr for the body.
     ToyNet t;
     t.set(1.0, -2.0, 0.5);
-    AdamW<double> opt({0.01, 0.9, 0.999, 1e-8, 0.1});
+    AdamW<double> opt({.lr = 0.01, .beta1 = 0.9, .beta2 = 0.999, .eps = 1e-8, .weight_decay = 0.1});
     opt.add_group({"norm", std::nullopt, 0.0});
     opt.add_group({"body", 0.001, std::nullopt});
     t.grad(0.5, 0.25, -1.0);
@@ -378,7 +378,7 @@ TEST_CASE("clip_grad_norm: global norm over several parameter sets") {
   check_close(n2, 6.5, 1e-6);
   check_close(a.net.net().w.grad()(0, 0), 3.0 * coef);
   // One set, float.
-  Network<Linear<float>> lin(Linear<float>::Config{3, 2}, 1);
+  Network<Linear<float>> lin(Linear<float>::Config{.in = 3, .out = 2}, 1);
   lin.zero_grad();
   lin.net().weight().grad().setConstant(1.0f);  // 6 ones, bias 0: norm sqrt(6)
   const float nf = clip_grad_norm(1.0f, lin.params());
@@ -411,9 +411,9 @@ struct Trained {
 };
 // AdamW with a warm-up + cosine schedule, minibatches of 64 drawn with Rng::below.
 Trained train(std::uint64_t init_seed, std::uint64_t batch_seed, int steps) {
-  Trained t{Network<Net>(Net::Config{4, {32, 32}, 2, {0, 0.2}}, init_seed), 0, 0};
+  Trained t{Network<Net>(Net::Config{.in = 4, .hidden = {32, 32}, .out = 2, .activation = {.negative_slope = 0.2}}, init_seed), 0, 0};
   const Data d = make_data(7);
-  AdamW<float> opt({3e-3, 0.9, 0.999, 1e-8, 1e-4});
+  AdamW<float> opt({.lr = 3e-3, .beta1 = 0.9, .beta2 = 0.999, .eps = 1e-8, .weight_decay = 1e-4});
   const auto sched = LrSchedule::warmup_cosine(50, steps, 0.05, 0.1);
   Rng batch_rng(batch_seed);
   const Index B = 64;
@@ -445,7 +445,7 @@ float full_loss(const Network<Net>& net) {
 }  // namespace
 
 TEST_CASE("MLP regression 4->[32,32]->2 with AdamW: the loss falls by at least 100x") {
-  const Network<Net> init(Net::Config{4, {32, 32}, 2, {0, 0.2}}, 1);
+  const Network<Net> init(Net::Config{.in = 4, .hidden = {32, 32}, .out = 2, .activation = {.negative_slope = 0.2}}, 1);
   const float before = full_loss(init);
   Trained t = train(1, 2, 3000);
   const float after = full_loss(t.net);

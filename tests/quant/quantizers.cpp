@@ -10,6 +10,7 @@
 // The nearest-code choice must not flip under the finite-difference step: inputs sit near codes
 // and the test asserts the assignment margin.
 #include <clam/clam.hpp>
+#include <clam/io/network_io.hpp>
 #include <clam/nn/gradient_check.hpp>
 #include <clam/quant/continuous.hpp>
 #include <clam/quant/fsq.hpp>
@@ -138,14 +139,16 @@ VqGradResult vq_gradients(bool ema, bool cosine) {
   res.input = check_probes({{"z_e", x.data(), dx.data(), x.size()}}, loss_input, 1e-6, 1000, &worst);
   INFO("input: " << worst);
 
+  // Buffers (the EMA codebook and sums, the usage counts) are not learned: their gradient stays
+  // exactly zero in every mode; with EMA there are no parameters at all.
+  const auto& buf = net.buffers();
+  for (std::size_t i = 0; i < buf.buffer_size(); ++i) res.ema_grads_zero &= buf.grads()[i] == 0.0;
+  REQUIRE(buf.find("ema_cluster_size") != nullptr);
   if (ema) {
-    for (double g : g1) res.ema_grads_zero &= g == 0.0;
+    res.ema_grads_zero &= net.params().count() == 0;
   } else {
-    // The usage counts are not learned: their gradient is exactly zero in every mode.
-    const auto* cs = net.params().find("ema_cluster_size");
-    REQUIRE(cs != nullptr);
-    for (Index i = 0; i < cs->size(); ++i) res.ema_grads_zero &= g1[cs->offset + static_cast<std::size_t>(i)] == 0.0;
     const auto* cb = net.params().find("codebook");
+    REQUIRE(cb != nullptr);
     auto loss_codebook = [&] {
       q.forward(x, zt, ct, ctx);
       flipped |= ct.indices != idx0;
@@ -240,35 +243,66 @@ TEST_CASE("quantizer configs: errors name the field and the value") {
   m = vq([](VQ::Config& c) { c.restart_noise = -1; });
   CHECK(m.find("restart_noise") != std::string::npos);
 
-  m = config_error([] { Fsq<float> f(Fsq<float>::Config{{8, 1, 5}}); });
+  m = config_error([] { Fsq<float> f(Fsq<float>::Config{.levels = {8, 1, 5}}); });
   CHECK((m.find("levels[1]") != std::string::npos && m.find("got 1") != std::string::npos));
-  m = config_error([] { Fsq<float> f(Fsq<float>::Config{std::vector<int>{}}); });
+  m = config_error([] { Fsq<float> f(Fsq<float>::Config{.levels = {}}); });
   CHECK(m.find("levels") != std::string::npos);
-  m = config_error([] { Fsq<float> f(Fsq<float>::Config{{1024, 1024, 1024, 4}}); });
+  m = config_error([] { Fsq<float> f(Fsq<float>::Config{.levels = {1024, 1024, 1024, 4}}); });
   CHECK(m.find("2^31") != std::string::npos);
 
-  Network<VQ> net(VQ::Config{3}, 1);
+  Network<VQ> net(VQ::Config{.latent_dim = 3}, 1);
   M bad(4, 2), z;
   VQ::Cache c;
   CHECK_THROWS_AS(net.net().forward(bad, z, c, Context::eval()), ShapeError);
 }
 
-TEST_CASE("VectorQuantizer: parameter names and shapes (what checkpoints store)") {
+TEST_CASE("VectorQuantizer: parameters, buffers, their names and shapes (what checkpoints store)") {
   VQ::Config cfg;
   cfg.latent_dim = 5;
   cfg.codebook_size = 7;
   Network<VQ> ema(cfg, 1);
-  REQUIRE(ema.params().entries().size() == 3);
-  CHECK(ema.params().entries()[0].name == "codebook");
-  CHECK((ema.params().entries()[0].rows == 5 && ema.params().entries()[0].cols == 7));
-  CHECK(ema.params().entries()[1].name == "ema_cluster_size");
-  CHECK((ema.params().entries()[1].rows == 7 && ema.params().entries()[1].cols == 1));
-  CHECK(ema.params().entries()[2].name == "ema_embed_sum");
-  CHECK((ema.params().entries()[2].rows == 5 && ema.params().entries()[2].cols == 7));
+  CHECK(ema.params().entries().empty());  // an EMA codebook is state, not a parameter: no optimizer sees it
+  const auto& b = ema.buffers().entries();
+  REQUIRE(b.size() == 3);
+  CHECK(b[0].name == "codebook");
+  CHECK((b[0].rows == 5 && b[0].cols == 7));
+  CHECK(b[1].name == "ema_cluster_size");
+  CHECK((b[1].rows == 7 && b[1].cols == 1));
+  CHECK(b[2].name == "ema_embed_sum");
+  CHECK((b[2].rows == 5 && b[2].cols == 7));
   cfg.ema = false;
   Network<VQ> grad(cfg, 1);
-  REQUIRE(grad.params().entries().size() == 2);  // no EMA sums in gradient mode
-  CHECK(grad.params().entries()[1].name == "ema_cluster_size");
+  REQUIRE(grad.params().entries().size() == 1);  // the codebook is learned by gradient
+  CHECK(grad.params().entries()[0].name == "codebook");
+  REQUIRE(grad.buffers().entries().size() == 1);  // no EMA sums in gradient mode; usage counts stay state
+  CHECK(grad.buffers().entries()[0].name == "ema_cluster_size");
+  // Checkpoint names are the same in both modes (save_network writes both sets under one prefix).
+  for (Network<VQ>* n : {&ema, &grad}) {
+    Checkpoint ck;
+    save_network(ck, "quantizer.", *n);
+    CHECK(ck.has("quantizer.codebook"));
+    CHECK(ck.has("quantizer.ema_cluster_size"));
+  }
+}
+
+TEST_CASE("VectorQuantizer: an optimizer step in gradient mode leaves the usage counts alone") {
+  VQ::Config cfg;
+  cfg.latent_dim = 3;
+  cfg.codebook_size = 4;
+  cfg.ema = false;
+  cfg.data_init = false;
+  Network<VQ> net(cfg, 2);
+  const std::vector<double> counts(net.buffers().values(), net.buffers().values() + net.buffers().buffer_size());
+  AdamW<double> opt(AdamW<double>::Config{.lr = 0.1, .weight_decay = 0.5});  // decay would shrink any tensor it sees
+  M x = random_matrix(3, 8, 4), z, dx;
+  VQ::Cache c;
+  net.net().forward(x, z, c, Context::eval());
+  net.zero_grad();
+  net.net().backward(x, z, M::Zero(3, 8), &dx, c, Context::eval());
+  const M before = net.net().codebook().value();
+  opt.step(net.params(), 1.0);
+  CHECK(net.net().codebook().value() != before);
+  CHECK(std::equal(counts.begin(), counts.end(), net.buffers().values()));
 }
 
 // ---------------------------------------------------------------- forward
@@ -357,7 +391,7 @@ TEST_CASE("gradients: VectorQuantizer straight-through + commitment (+ codebook 
 
 TEST_CASE("gradients: Fsq straight-through equals the derivative of the bounding function") {
   for (const std::vector<int>& levels : {std::vector<int>{8, 5, 5, 5}, std::vector<int>{2, 3, 4, 7, 16}}) {
-    Fsq<double> f({levels});
+    Fsq<double> f({.levels = levels});
     const Index d = static_cast<Index>(levels.size());
     M x = random_matrix(d, 11, 21, -2.5, 2.5);
     const M gy = random_matrix(d, 11, 22);
@@ -567,14 +601,14 @@ TEST_CASE("VectorQuantizer: data-dependent seeding happens once and survives a c
   // Reloaded into a fresh (unseeded) quantizer, the next update is the same EMA step as the
   // original's, not a second seeding. (Restarts off: they would draw from differently used Rngs.)
   Checkpoint ck;
-  save_parameters(ck, "quantizer.", net.params());
+  save_network(ck, "quantizer.", net);
   cfg.restart = false;
   Network<VQ> loaded(cfg, 2);
   CHECK_FALSE(loaded.net().seeded());
-  load_parameters(ck, "quantizer.", loaded.params());
+  load_network(ck, "quantizer.", loaded);
   CHECK(loaded.net().seeded());
   Network<VQ> original(cfg, 1);
-  original.params().copy_values_from(net.params());
+  original.buffers().copy_values_from(net.buffers());
   for (Network<VQ>* n : {&loaded, &original}) {
     VQ::Cache c2;
     n->net().forward(x, z, c2, Context::eval());
@@ -613,7 +647,7 @@ TEST_CASE("VectorQuantizer: training is deterministic given the seeds") {
 
 TEST_CASE("Fsq: the code grid round-trips and the indices are a bijection onto [0, prod(levels))") {
   for (const std::vector<int>& levels : {std::vector<int>{8, 5, 5, 5}, std::vector<int>{2, 3, 4}}) {
-    Fsq<double> f({levels});
+    Fsq<double> f({.levels = levels});
     const Index d = static_cast<Index>(levels.size());
     Index size = 1;
     for (int L : levels) size *= L;
@@ -703,6 +737,7 @@ TEST_CASE("VectorQuantizer<float>: the float build trains as the double one does
     std::printf("perplexity VectorQuantizer<float> %-22s %5.2f on 8 blobs, 16 codes\n", cosine ? "cosine" : "L2", q.perplexity(c));
     CHECK(q.perplexity(c) > 6);
     CHECK(z.allFinite());
-    for (Index i = 0; i < net.params().count(); ++i) CHECK(net.params().grads()[i] == 0.0f);
+    CHECK(net.params().count() == 0);
+    for (std::size_t i = 0; i < net.buffers().buffer_size(); ++i) CHECK(net.buffers().grads()[i] == 0.0f);
   }
 }
