@@ -92,11 +92,8 @@ class Stack : public detail::BlockChain<Block> {
   using Base = detail::BlockChain<Block>;
 
  public:
-  using typename Base::T;
-  using typename Base::Config;
-  using typename Base::Cache;
-  explicit Stack(const Config& c) : Base(c) {}
-
+  using typename Base::T, typename Base::Cache;
+  using Base::Base;  // Stack(const Config&)
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
     this->chain_forward(x, y, c, [&](const Block& b, const Mat<T>& in, Mat<T>& out, auto& bc) { b.forward(in, out, bc, ctx); });
   }
@@ -117,11 +114,8 @@ class MemoryStack : public detail::BlockChain<Block> {
   using Base = detail::BlockChain<Block>;
 
  public:
-  using typename Base::T;
-  using typename Base::Config;
-  using typename Base::Cache;
-  explicit MemoryStack(const Config& c) : Base(c) {}
-
+  using typename Base::T, typename Base::Cache;
+  using Base::Base;  // MemoryStack(const Config&)
   void forward(const Mat<T>& x, const Mat<T>& mem, Mat<T>& y, Cache& c, const Context& ctx) const {
     this->chain_forward(x, y, c, [&](const Block& b, const Mat<T>& in, Mat<T>& out, auto& bc) { b.forward(in, mem, out, bc, ctx); });
   }

@@ -7,6 +7,7 @@
 #include "dropout.hpp"
 #include "feed_forward.hpp"
 #include "layer_norm.hpp"
+#include "transformer_layer_config.hpp"
 
 namespace clam {
 
@@ -14,14 +15,7 @@ template <class T = float>
 class TransformerDecoderLayer {
  public:
   using Scalar = T;
-  struct Config {
-    Index dim = 0, heads = 1, ff_dim = 0;
-    double dropout = 0.1;
-    FfnActivation activation = FfnActivation::relu;
-    bool norm_first = false;
-    bool causal = true;
-    double norm_eps = 1e-5;
-  };
+  using Config = TransformerLayerConfig<true>;  // dim, heads, ff_dim, dropout, activation, norm_first, causal, norm_eps
   struct Cache {
     typename MultiHeadAttention<T>::Cache sa, ca;
     typename FeedForward<T>::Cache ff;

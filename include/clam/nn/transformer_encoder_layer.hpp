@@ -6,6 +6,7 @@
 #include "dropout.hpp"
 #include "feed_forward.hpp"
 #include "layer_norm.hpp"
+#include "transformer_layer_config.hpp"
 
 namespace clam {
 
@@ -13,14 +14,7 @@ template <class T = float>
 class TransformerEncoderLayer {
  public:
   using Scalar = T;
-  struct Config {
-    Index dim = 0, heads = 1, ff_dim = 0;
-    double dropout = 0.1;
-    FfnActivation activation = FfnActivation::relu;
-    bool norm_first = false;
-    bool causal = false;
-    double norm_eps = 1e-5;
-  };
+  using Config = TransformerLayerConfig<false>;  // dim, heads, ff_dim, dropout, activation, norm_first, causal, norm_eps
   struct Cache {
     typename MultiHeadAttention<T>::Cache attn;
     typename FeedForward<T>::Cache ff;
