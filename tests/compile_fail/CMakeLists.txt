@@ -15,3 +15,4 @@ clam_compile_fail(optimizer_without_step "must define step(ParameterSet<T>&, dou
 clam_compile_fail(optimizer_without_state "must be copyable and define save(Checkpoint&, prefix) const")
 clam_compile_fail(loss_not_a_template "must define static T forward_backward<T>(pred, target, Mat<T>* grad, T scale)")
 clam_compile_fail(quantizer_without_aux_loss "must define aux_loss(cache) const")
+clam_compile_fail(runtime_policy_decoder_dropped "is declared without an action decoder (DecoderNet = void)")

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <numeric>
 
 using namespace clam;
 
@@ -115,18 +116,75 @@ TEST_CASE("ablation: continuous + joint training beats VQ without joint training
   CHECK(rc - rl >= 0.2);
 }
 
-TEST_CASE("clam-annotate's loader rebuilds the model that clam-train saved") {
+TEST_CASE("clam-annotate's loader rebuilds the model that clam-train saved, for every variant and quantizer") {
   const Data d;
-  auto t = train_method(small("clam-mlp", 100), d.view());
-  const std::string path = (std::filesystem::temp_directory_path() / "clam_lam_annot.ckpt").string();
-  t.save_model(path);
-  auto annot = load_latent_annotator(path);
-  Mat<float> z, a;
-  annot->annotate(d.expert, z, a);
-  CHECK(z.rows() == 8);
-  CHECK(z.cols() == d.expert.num_transitions());
-  CHECK(a.rows() == 3);
+  for (const char* m : {"clam-mlp", "clam-transformer", "lapo"}) {
+    INFO(m);
+    auto t = train_method(small(m, 100), d.view());
+    REQUIRE(t.save_model);
+    const std::string path = (std::filesystem::temp_directory_path() / (std::string("clam_lam_annot_") + m + ".ckpt")).string();
+    t.save_model(path);
+    auto annot = load_latent_annotator(path);
+    CHECK(annot->variant() == (std::string(m) == "clam-transformer" ? "transformer" : "mlp"));
+    CHECK(annot->quantizer() == (std::string(m) == "lapo" ? "vq" : "continuous"));  // each quantizer under its own name
+    Mat<float> z, a;
+    annot->annotate(d.expert, z, a);
+    CHECK(z.rows() == 8);
+    CHECK(z.cols() == d.expert.num_transitions());
+    REQUIRE(a.rows() == 3);
+    // The reloaded IDM + decoder decode the expert set's actions as well as the trained model did.
+    WindowSampler<float> ws(d.expert, 1);
+    std::vector<Index> ids(static_cast<std::size_t>(ws.size()));
+    std::iota(ids.begin(), ids.end(), Index(0));
+    Mat<float> w, truth;
+    ws.gather(ids, w, &truth);
+    CHECK(regression_score(a, truth).r2 == doctest::Approx(t.report.expert_actions->r2).epsilon(1e-5));
+    std::filesystem::remove(path);
+  }
+}
+
+TEST_CASE("lam.ckpt: an FSQ model round-trips; unknown or broken metadata is a CheckpointError naming it") {
+  using Annot = LamAnnotator<LamVariant<Backbone::mlp>, Fsq>;
+  MlpSizes s{.obs_dim = 8, .act_dim = 3, .context = 1, .latent_dim = 3, .idm_hidden = {16}, .fdm_hidden = {16}, .decoder_embedding = 8,
+             .decoder_hidden = {8}};
+  const Fsq<float>::Config qc{.levels = {5, 4, 3}};
+  auto lam = std::make_shared<Annot::Lam>(mlp_lam_config<float, Fsq>(s, qc), 4);
+  const Data d;
+  Normalizer<float> on, an;
+  on.fit(d.unl.observations());
+  an.fit(d.lab.actions());
+  const Annot original(lam, s, on, an, true);
+  const std::string path = (std::filesystem::temp_directory_path() / "clam_lam_fsq.ckpt").string();
+  original.save(path, "custom-fsq");
+  const auto loaded = load_latent_annotator(path);
+  CHECK(loaded->quantizer() == "fsq");
+  Mat<float> z1, a1, z2, a2;
+  original.annotate(d.expert, z1, a1);
+  loaded->annotate(d.expert, z2, a2);
+  CHECK(z1 == z2);
+  CHECK(a1 == a2);
+  // The stored configuration is the one of the model, field by field.
+  Checkpoint ck = Checkpoint::read(path);
+  CHECK(ck.meta("lam.config.quantizer.levels") == "5,4,3");
+  CHECK(ck.meta("lam.config.idm.hidden") == "16");
+  CHECK(ck.meta("sizes.latent_dim") == "3");
+  auto rewrite = [&](const std::string& key, const std::string& value) {
+    Checkpoint bad = Checkpoint::read(path);
+    bad.set_meta(key, value);
+    const std::string p2 = path + ".bad";
+    bad.write(p2);
+    return p2;
+  };
+  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("variant", "vivit")), doctest::Contains("unknown latent action model variant 'vivit'"),
+                       CheckpointError);
+  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("quantizer", "rvq")), doctest::Contains("unknown quantizer 'rvq'"), CheckpointError);
+  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.idm.hidden", "16,x")), doctest::Contains("lam.config.idm.hidden"),
+                       CheckpointError);
+  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.obs_dim", "99999999999")), doctest::Contains("lam.config.obs_dim"),
+                       CheckpointError);
+  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.fdm.out", "7")), doctest::Contains("FDM"), CheckpointError);
   std::filesystem::remove(path);
+  std::filesystem::remove(path + ".bad");
 }
 
 TEST_CASE("regression_score: uniform and variance-weighted R^2 against hand-computed values") {

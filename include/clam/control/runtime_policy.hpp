@@ -36,13 +36,34 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
     bool normalize_actions = true;
   };
 
-  template <class DecoderNetwork = std::monostate>
-  RuntimePolicy(Spec spec, Normalizer<T> obs_norm, Normalizer<T> act_norm, Network<PolicyNet> policy,
-                DecoderNetwork decoder = {})
+  // A direct policy o -> a (DecoderNet = void).
+  RuntimePolicy(Spec spec, Normalizer<T> obs_norm, Normalizer<T> act_norm, Network<PolicyNet> policy)
+    requires(!has_decoder)
       : spec_(spec), obs_norm_(std::move(obs_norm)), act_norm_(std::move(act_norm)), policy_(std::move(policy)) {
-    if constexpr (has_decoder) decoder_.emplace(std::move(decoder));
     validate("RuntimePolicy");
     allocate();
+  }
+  // A latent policy with its action decoder (a Network<DecoderNet>).
+  template <class D>
+    requires(has_decoder && std::is_same_v<D, DecoderNet>)
+  RuntimePolicy(Spec spec, Normalizer<T> obs_norm, Normalizer<T> act_norm, Network<PolicyNet> policy, Network<D> decoder)
+      : spec_(spec), obs_norm_(std::move(obs_norm)), act_norm_(std::move(act_norm)), policy_(std::move(policy)), decoder_(std::move(decoder)) {
+    validate("RuntimePolicy");
+    allocate();
+  }
+  // The two mistakes the type can tell at compile time, each with its own message (a decoder
+  // would otherwise be dropped, or the call fail deep inside).
+  template <class D>
+    requires(!has_decoder)
+  RuntimePolicy(Spec, Normalizer<T>, Normalizer<T>, Network<PolicyNet>, D&&) {
+    static_assert(sizeof(D) == 0,
+                  "RuntimePolicy<PolicyNet> is declared without an action decoder (DecoderNet = void): declare "
+                  "RuntimePolicy<PolicyNet, DecoderNet> to pass one");
+  }
+  template <class D = void>
+    requires(has_decoder)
+  RuntimePolicy(Spec, Normalizer<T>, Normalizer<T>, Network<PolicyNet>) {
+    static_assert(sizeof(D*) == 0, "RuntimePolicy<PolicyNet, DecoderNet> needs its action decoder: pass a Network<DecoderNet>");
   }
 
   Index obs_dim() const override { return spec_.obs_dim; }

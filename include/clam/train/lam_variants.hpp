@@ -4,8 +4,10 @@
 // LatentActionModel it builds for a quantizer Q, which sizes describe it, and how they are made
 // from a MethodConfig; visit_lam calls a generic function with the (variant, quantizer) pair of
 // a method, so one trainer serves every family. A new family (e.g. ST-ViViT for images) is one
-// Backbone value, one LamVariant specialisation and one case in visit_backbone.
+// Backbone value, one LamVariant specialisation and its entry in kBackbones.
+#include <iterator>
 #include <type_traits>
+#include <utility>
 
 #include "../models/mlp_variant.hpp"
 #include "../models/transformer_variant.hpp"
@@ -51,16 +53,18 @@ struct LamVariant<Backbone::transformer> {
   }
 };
 
-// f.template operator()<LamVariant<b>>().
-template <class F>
+// Every Backbone with a LamVariant, in the order the loaders try their names.
+inline constexpr Backbone kBackbones[] = {Backbone::mlp, Backbone::transformer};
+
+// f.template operator()<LamVariant<b>>() for a backbone known at run time.
+template <std::size_t I = 0, class F>
 decltype(auto) visit_backbone(Backbone b, F&& f) {
-  switch (b) {
-    case Backbone::mlp:
-      return f.template operator()<LamVariant<Backbone::mlp>>();
-    case Backbone::transformer:
-      return f.template operator()<LamVariant<Backbone::transformer>>();
+  if constexpr (I + 1 < std::size(kBackbones)) {
+    if (b != kBackbones[I]) return visit_backbone<I + 1>(b, std::forward<F>(f));
+  } else {
+    if (b != kBackbones[I]) throw ConfigError("visit_backbone: backbone " + std::to_string(static_cast<int>(b)) + " has no LamVariant");
   }
-  throw ConfigError("visit_backbone: unknown backbone " + std::to_string(static_cast<int>(b)));
+  return f.template operator()<LamVariant<kBackbones[I]>>();
 }
 
 // f.template operator()<Q>() for the quantizer template of a latent.

@@ -38,7 +38,7 @@ inline const std::vector<MethodInfo>& method_list() {
        {.needs_unlabeled = true, .needs_labeled = true}, train_dynamo},
       {"clam-mlp", "continuous latent actions + joint action-decoder training (CLAM)", with(lam, LatentKind::continuous, true), train_latent},
       {"clam-transformer", "CLAM with Transformer IDM and FDM (frames as tokens); MLP decoder and policy",
-       with(lam, LatentKind::continuous, true, Backbone::transformer, false), train_latent},
+       with(lam, LatentKind::continuous, true, Backbone::transformer), train_latent},
       {"clam-mlp-nojt", "continuous latent actions, decoder trained afterwards", with(lam, LatentKind::continuous, false), train_latent},
       {"vq-jt", "VQ latent actions + joint action-decoder training", with(lam, LatentKind::vector_quantized, true), train_latent},
       {"bc-expert", "privileged BC on the expert set with its true actions", {.needs_expert = true, .needs_expert_actions = true},

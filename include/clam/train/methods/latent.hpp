@@ -96,10 +96,8 @@ TrainedPolicy train_latent_as(const MethodInfo& info, const MethodConfig& cfg, c
   const typename RuntimePolicy<Net, Net>::Spec spec{.obs_dim = s.obs_dim, .act_dim = s.act_dim, .latent_dim = lam.latent_dim(),
                                                    .chunk = s.chunk, .open_loop_chunk = false, .normalize_actions = !s.tanh_actions};
   auto t = wrap(std::make_unique<RuntimePolicy<Net, Net>>(spec, d.on, d.an, std::move(pol), Network<Net>(lam.decoder())), report);
-  if constexpr (std::is_same_v<Lam, MlpLatentActionModel<F, Q>>) {  // clam-annotate reads MLP models
-    auto annot = std::make_shared<MlpLatentAnnotator<Q>>(lam_ptr, d.on, d.an, !s.tanh_actions);
-    t.save_model = [annot, name = info.name, s, qc](const std::string& path) { annot->save(path, name, s, qc); };
-  }
+  auto annot = std::make_shared<LamAnnotator<Variant, Q>>(lam_ptr, sizes, d.on, d.an, !s.tanh_actions);
+  t.save_model = [annot, name = info.name](const std::string& path) { annot->save(path, name); };
   return t;
 }
 }  // namespace detail
