@@ -14,6 +14,7 @@ option(CLAM_BUILD_BENCHMARKS "Build clam's Google Benchmark suite" ${CLAM_TOP_LE
 option(CLAM_SANITIZE "Build tests and examples with AddressSanitizer and UBSan" OFF)
 option(CLAM_NATIVE "Build benchmarks and examples with -march=native (never applied to consumers)" OFF)
 option(CLAM_WITH_BLAS "Also provide clam::clam_blas: clam whose large products run in OpenBLAS (EIGEN_USE_BLAS); opt-in, see docs/performance.md" OFF)
+option(CLAM_WITH_HDF5 "Build clam-import (D4RL / robomimic HDF5 data sets to the .npy layout; needs libhdf5-dev), see docs/data-format.md" OFF)
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
@@ -46,6 +47,21 @@ if(CLAM_WITH_BLAS)
   install(TARGETS clam_blas EXPORT clamTargets)
   message(STATUS "clam: clam::clam_blas uses ${CLAM_BLAS_LIBRARY}")
 endif()
+# clam::safetensors: clam plus nlohmann-json, for <clam/io/safetensors.hpp> and <clam/io/torch_layout.hpp>
+# (PyTorch / Hugging Face weights, docs/weights.md). Provided when nlohmann-json is installed; the
+# core (clam::clam) stays on Eigen and xtensor alone.
+find_package(nlohmann_json 3.2 QUIET)
+set(CLAM_HAVE_SAFETENSORS OFF)
+if(nlohmann_json_FOUND)
+  set(CLAM_HAVE_SAFETENSORS ON)
+  add_library(clam_safetensors INTERFACE)
+  add_library(clam::safetensors ALIAS clam_safetensors)
+  target_link_libraries(clam_safetensors INTERFACE clam nlohmann_json::nlohmann_json)
+  set_target_properties(clam_safetensors PROPERTIES EXPORT_NAME safetensors)
+  install(TARGETS clam_safetensors EXPORT clamTargets)
+elseif(CLAM_TOP_LEVEL AND (CLAM_BUILD_TESTS OR CLAM_BUILD_EXAMPLES))
+  message(FATAL_ERROR "clam's tests and tools need nlohmann-json (Debian: nlohmann-json3-dev; scripts/deps installs it)")
+endif()
 install(EXPORT clamTargets NAMESPACE clam:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/clam)
 configure_package_config_file(cmake/clamConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/clamConfig.cmake
@@ -73,6 +89,11 @@ if(CLAM_BUILD_TESTS)
 endif()
 if(CLAM_BUILD_EXAMPLES)
   add_subdirectory(examples)
+endif()
+# The HDF5 importers (examples/import) are built whenever CLAM_WITH_HDF5 is on: tests/io tests them
+# even where the other examples are off (the sanitizer build).
+if(CLAM_WITH_HDF5)
+  add_subdirectory(examples/import)
 endif()
 if(CLAM_BUILD_TESTS)
   add_subdirectory(tests)
