@@ -6,3 +6,11 @@ if(TARGET clam_train)
 endif()
 add_test(NAME example_custom_variant
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/custom_variant.sh ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/custom_variant)
+# clam-ckpt: checkpoints <-> safetensors, and safetensors written and read by plain Python.
+find_program(CLAM_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+find_program(CLAM_PYTHON3 NAMES python3)
+if(TARGET clam_ckpt AND TARGET clam_train AND CLAM_PYTHON3)
+  add_test(NAME cli_ckpt
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ckpt_tool.sh $<TARGET_FILE:clam_make_synthetic> $<TARGET_FILE:clam_train>
+                   $<TARGET_FILE:clam_ckpt> ${CLAM_PYTHON3} ${CMAKE_CURRENT_BINARY_DIR}/cli_ckpt)
+endif()
