@@ -14,3 +14,14 @@ if(TARGET clam_ckpt AND TARGET clam_train AND CLAM_PYTHON3)
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ckpt_tool.sh $<TARGET_FILE:clam_make_synthetic> $<TARGET_FILE:clam_train>
                    $<TARGET_FILE:clam_ckpt> ${CLAM_PYTHON3} ${CMAKE_CURRENT_BINARY_DIR}/cli_ckpt)
 endif()
+# scripts/torch_to_clam.py: numpy only (clam-layout state_dicts, errors), and with PyTorch (paper-sized
+# random models; clam's act() against PyTorch). Skipped (77) where the interpreter lacks them.
+if(TARGET clam_ckpt AND CLAM_PYTHON3)
+  add_test(NAME converter_plain
+           COMMAND ${CLAM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/converter_plain.py $<TARGET_FILE:clam_ckpt>
+                   ${CMAKE_CURRENT_BINARY_DIR}/converter_plain)
+  add_test(NAME converter_torch
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/torch_convert.sh ${CLAM_PYTHON3} $<TARGET_FILE:clam_ckpt>
+                   $<TARGET_FILE:test_torch_policy> ${CMAKE_CURRENT_BINARY_DIR}/converter_torch)
+  set_tests_properties(converter_plain converter_torch PROPERTIES SKIP_RETURN_CODE 77)
+endif()
