@@ -52,9 +52,9 @@ class Writer {
     groups(name);
     const H5Handle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose);
     const H5Handle plist(H5Pcreate(H5P_DATASET_CREATE), H5Pclose);
-    std::vector<hsize_t> chunk(dims.size(), 1);
-    chunk.back() = dims.back();
-    H5Pset_chunk(plist.get(), static_cast<int>(chunk.size()), chunk.data());
+    std::vector<hsize_t> chunk;
+    for (auto d : dims) chunk.push_back(std::min<hsize_t>(d, 1024));
+    REQUIRE(H5Pset_chunk(plist.get(), static_cast<int>(chunk.size()), chunk.data()) >= 0);
     const H5Handle d(H5Dcreate2(file_.get(), name.c_str(), H5T_NATIVE_FLOAT, space.get(), H5P_DEFAULT, plist.get(), H5P_DEFAULT), H5Dclose);
     REQUIRE(d.valid());
   }
@@ -97,8 +97,9 @@ void expect_error(const std::function<void()>& f, const std::string& what) {
     f();
     FAIL("accepted");
   } catch (const DataError& e) {
-    INFO("message: " << e.what());
-    CHECK(std::string(e.what()).find(what) != std::string::npos);
+    const std::string m = e.what();
+    INFO("message: " << m);
+    CHECK(m.find(what) != std::string::npos);
   }
 }
 
@@ -180,7 +181,7 @@ TEST_CASE("clam-import d4rl: bad files are named errors") {
     const hsize_t huge = hsize_t(1) << 32;
     { Writer w(p); w.unallocated("observations", {huge, 64}); w.unallocated("actions", {huge, 1}); w.unallocated("terminals", {huge}); }
     CHECK(std::filesystem::file_size(p) < 100000);
-    expect_error(import, "dataset 'terminals' needs 32768 MiB, beyond the import's memory limit");
+    expect_error(import, "bad.hdf5: 4294967296 steps of 64 observation and 1 action values needs 1138688 MiB, beyond the import's memory limit (8192 MiB");
     ImportOptions small;
     small.max_bytes = 1 << 20;
     { Writer w(p); w.unallocated("observations", {1 << 16, 64}); w.unallocated("actions", {1 << 16, 1}); w.floats("terminals", {1 << 16}, std::vector<float>(1 << 16, 0)); }

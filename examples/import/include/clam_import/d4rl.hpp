@@ -29,14 +29,23 @@ inline ImportedData import_d4rl(const std::string& path, const ImportOptions& op
   };
   if (act.dims[0] != N)
     throw DataError(f.where("actions") + ": " + std::to_string(act.dims[0]) + " steps, but 'observations' has " + std::to_string(N));
-  const bool has_terminals = f.exists("terminals"), has_timeouts = f.exists("timeouts");
-  if (!has_terminals && !has_timeouts)
-    throw DataError(path + ": missing datasets 'terminals' and 'timeouts' (at least one marks where episodes end)");
+  std::vector<DatasetInfo> flags;
+  for (const char* name : {"terminals", "timeouts"})
+    if (f.exists(name)) flags.push_back(per_step(name));
+  if (flags.empty()) throw DataError(path + ": missing datasets 'terminals' and 'timeouts' (at least one marks where episodes end)");
+  const bool has_rewards = f.exists("rewards");
+  const DatasetInfo rewards = has_rewards ? per_step("rewards") : DatasetInfo{};
+  {  // everything the import holds at once, checked before the first allocation
+    ReadBudget plan = budget;
+    plan.take(N * (1 + flags.size() * Hdf5File::kFlagBytes) + (obs.count() + act.count() + (has_rewards ? N : 0)) * sizeof(float),
+              path + ": " + std::to_string(N) + " steps of " + std::to_string(obs.dims[1]) + " observation and " + std::to_string(act.dims[1]) +
+                  " action values");
+  }
+  budget.take(N, path + ": episode ends");
   std::vector<std::uint8_t> ends(N, 0);
-  for (const char* name : {"terminals", "timeouts"}) {
-    if (!f.exists(name)) continue;
-    const auto flags = f.read_flags(per_step(name), budget);
-    for (std::uint64_t i = 0; i < N; ++i) ends[i] |= flags[i];
+  for (const auto& info : flags) {
+    const auto flag = f.read_flags(info, budget);
+    for (std::uint64_t i = 0; i < N; ++i) ends[i] |= flag[i];
   }
 
   ImportedData d;
@@ -44,7 +53,7 @@ inline ImportedData import_d4rl(const std::string& path, const ImportOptions& op
   d.act_dim = static_cast<std::size_t>(act.dims[1]);
   d.observations = f.read_floats(obs, budget);
   d.actions = f.read_floats(act, budget);
-  if (f.exists("rewards")) d.rewards = f.read_floats(per_step("rewards"), budget);
+  if (has_rewards) d.rewards = f.read_floats(rewards, budget);
   std::int64_t len = 0;
   for (std::uint64_t i = 0; i < N; ++i) {
     ++len;

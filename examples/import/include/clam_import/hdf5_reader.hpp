@@ -193,14 +193,16 @@ class Hdf5File {
     read(info.path, H5T_NATIVE_UINT8, out.data());
     return out;
   }
+  // Bytes per element read_flags holds at most while it reads (raw, as double, and the result).
+  static constexpr std::uint64_t kFlagBytes = 8 + sizeof(double) + 1;
   // Flags (terminals, timeouts): bool, integer or float values that must be 0 or 1.
   std::vector<std::uint8_t> read_flags(const DatasetInfo& info, ReadBudget& budget) const {
+    budget.take(info.count() * kFlagBytes, where(info.path));
     std::vector<double> v;
     if (info.kind == ElementKind::boolean_enum) {
       // Enums do not convert to integers in HDF5: read the raw base integers.
       const std::size_t es = info.element_size;
       if (es != 1 && es != 2 && es != 4 && es != 8) throw DataError(where(info.path) + ": unsupported enum size " + std::to_string(es));
-      budget.take(info.count() * (es + sizeof(double)), where(info.path));
       std::vector<unsigned char> raw(info.count() * es);
       const H5Handle d = open(info.path);
       const H5Handle ftype(H5Dget_type(d.get()), H5Tclose), mtype(H5Tget_native_type(ftype.get(), H5T_DIR_ASCEND), H5Tclose);
@@ -209,7 +211,6 @@ class Hdf5File {
       v.resize(info.count());
       for (std::size_t i = 0; i < v.size(); ++i) v[i] = decode_integer(raw.data() + i * es, es, info.is_signed);
     } else if (info.kind == ElementKind::integer || info.kind == ElementKind::floating) {
-      budget.take(info.count() * sizeof(double), where(info.path));
       v.resize(info.count());
       read(info.path, H5T_NATIVE_DOUBLE, v.data());
     } else {

@@ -98,6 +98,16 @@ inline ImportedData import_robomimic(const std::string& path, const std::vector<
 
   ImportedData d;
   d.act_dim = static_cast<std::size_t>(plan[0].actions.dims[1]);
+  {  // the result's size, checked before the first allocation
+    std::uint64_t steps = 0, obs_bytes = 0;
+    for (const auto& dm : plan) {
+      steps += dm.actions.dims[0];
+      for (const auto& o : dm.obs) obs_bytes += o.count() * (image ? 1 : sizeof(float));
+    }
+    ReadBudget check = budget;
+    check.take(obs_bytes + steps * (d.act_dim + (plan[0].has_rewards ? 1 : 0)) * sizeof(float),
+               path + ": " + std::to_string(plan.size()) + " demonstrations of " + std::to_string(steps) + " steps");
+  }
   if (image) {
     d.obs_shape.assign(key_shape[0].begin(), key_shape[0].end());
   } else {
