@@ -25,3 +25,11 @@ if(TARGET clam_ckpt AND CLAM_PYTHON3)
                    $<TARGET_FILE:test_torch_policy> ${CMAKE_CURRENT_BINARY_DIR}/converter_torch)
   set_tests_properties(converter_plain converter_torch PROPERTIES SKIP_RETURN_CODE 77)
 endif()
+# clam-import: h5py-written D4RL and robomimic files -> .npy (exactly the original data) -> clam-train.
+if(TARGET clam_import AND TARGET clam_train AND CLAM_PYTHON3)
+  add_test(NAME cli_hdf5_import_train
+           COMMAND ${CLAM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/hdf5_import_train.py $<TARGET_FILE:clam_make_synthetic>
+                   $<TARGET_FILE:clam_train> $<TARGET_FILE:clam_import> ${CMAKE_CURRENT_BINARY_DIR}/hdf5_import_train
+                   --lam-steps 300 --policy-steps 200 --hidden 32 --latent-dim 4 --batch 32)
+  set_tests_properties(cli_hdf5_import_train PROPERTIES SKIP_RETURN_CODE 77)
+endif()
