@@ -61,7 +61,12 @@ void info(const std::string& path) {
       rows.push_back({name, dtype_name(r.dtype), Checkpoint::shape_str(r.shape), r.numel(), r.bytes.size()});
     print_table(path, "clam checkpoint (format " + std::to_string(Checkpoint::kFormatVersion) + ", column-major matrices)", ck.meta(), rows);
   } else {
-    const SafeTensorsFile st = SafeTensorsFile::parse(bytes, path);
+    SafeTensorsFile st;
+    try {
+      st = SafeTensorsFile::parse(bytes, path);
+    } catch (const CheckpointError& e) {
+      throw CheckpointError(std::string(e.what()) + " (and it is not a clam checkpoint: no CLAMCKPT magic)");
+    }
     for (const auto& [name, t] : st.tensors())
       rows.push_back({name, t.dtype, SafeTensorsFile::shape_str(t.shape), t.bytes.size() / safetensors_dtype_size(t.dtype), t.bytes.size()});
     print_table(path, "safetensors (C order, PyTorch layout)", st.metadata(), rows);

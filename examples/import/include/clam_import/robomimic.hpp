@@ -107,6 +107,12 @@ inline ImportedData import_robomimic(const std::string& path, const std::vector<
     ReadBudget check = budget;
     check.take(obs_bytes + steps * (d.act_dim + (plan[0].has_rewards ? 1 : 0)) * sizeof(float),
                path + ": " + std::to_string(plan.size()) + " demonstrations of " + std::to_string(steps) + " steps");
+    if (image)  // reserved, so appending demonstrations never copies
+      d.frames.reserve(obs_bytes);
+    else
+      d.observations.reserve(obs_bytes / sizeof(float));
+    d.actions.reserve(steps * d.act_dim);
+    if (plan[0].has_rewards) d.rewards.reserve(steps);
   }
   if (image) {
     d.obs_shape.assign(key_shape[0].begin(), key_shape[0].end());
