@@ -347,7 +347,7 @@ TEST_CASE("torch layout: a run-time policy checkpoint survives export and import
   Normalizer<float> on, an;
   on.fit(obs_data);
   an.fit(act_data);
-  Policy p({5, 2, latent, 1, false, true}, on, an, Network<MlpNet<float>>(mlp_policy_config<float>(s, latent), 1),
+  Policy p({.obs_dim = 5, .act_dim = 2, .latent_dim = latent, .chunk = 1, .open_loop_chunk = false, .normalize_actions = true}, on, an, Network<MlpNet<float>>(mlp_policy_config<float>(s, latent), 1),
            Network<MlpNet<float>>(mlp_decoder_config<float>(s, latent), 2));
   p.save(dir.file("policy.ckpt"));
 
