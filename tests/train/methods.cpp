@@ -183,6 +183,9 @@ TEST_CASE("lam.ckpt: an FSQ model round-trips; unknown or broken metadata is a C
   CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.obs_dim", "99999999999")), doctest::Contains("lam.config.obs_dim"),
                        CheckpointError);
   CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.fdm.out", "7")), doctest::Contains("FDM"), CheckpointError);
+  // Widths a file cannot back are refused before anything of that size is allocated.
+  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.idm.hidden", "16777216,16777216")),
+                       doctest::Contains("needs 281475"), CheckpointError);
   std::filesystem::remove(path);
   std::filesystem::remove(path + ".bad");
 }

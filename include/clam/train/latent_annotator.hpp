@@ -9,6 +9,7 @@
 // (its ConfigIO type: continuous, vq, fsq), lam.config.* (the model's configuration, what the
 // loader builds from), sizes.* (the variant's sizes the method was configured with, a record),
 // denormalize_actions; tensors lam.* (parameters and buffers), obs_norm.*, act_norm.*.
+#include <cstdint>
 #include <memory>
 #include <string>
 
@@ -16,6 +17,7 @@
 #include "../data/trajectory_dataset.hpp"
 #include "../io/checkpoint.hpp"
 #include "../io/model_config_io.hpp"
+#include "../io/network_io.hpp"
 #include "../quant/fsq.hpp"
 #include "lam_variants.hpp"
 #include "methods/common.hpp"
@@ -91,6 +93,13 @@ class LamAnnotator final : public LatentAnnotator {
     if (denorm != "0" && denorm != "1") throw CheckpointError(ck.source() + ": metadata 'denormalize_actions' is '" + denorm + "'");
     std::shared_ptr<Lam> lam;
     try {
+      // Nothing the size of the stored configuration is allocated unless the file holds that many values.
+      const std::uint64_t need = stored_scalars<typename Lam::IdmNet>(cfg.idm) + stored_scalars<typename Lam::FdmNet>(cfg.fdm) +
+                                 stored_scalars<typename Lam::QuantNet>(cfg.quant) + stored_scalars<typename Lam::DecoderNet>(cfg.decoder);
+      const std::uint64_t have = checkpoint_scalars(ck, "lam.");
+      if (need > have)
+        throw CheckpointError(ck.source() + ": the stored configuration (lam.config.*) needs " + std::to_string(need) +
+                              " parameter values, the file holds " + std::to_string(have));
       lam = std::make_shared<Lam>(cfg);
     } catch (const CheckpointError&) {
       throw;
