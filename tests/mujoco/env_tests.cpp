@@ -11,8 +11,9 @@
 
 #include <unistd.h>
 
+#include <clam/core/rng.hpp>
+
 #include "clam_mujoco/locomotion.hpp"
-#include "clam_mujoco/rng.hpp"
 #include "clam_mujoco/tasks.hpp"
 #include "clam_mujoco/widowx.hpp"
 
@@ -32,7 +33,7 @@ struct Trace {
 
 Trace run(cm::Env& env, std::uint64_t seed, int steps, std::uint64_t action_seed) {
   Trace t;
-  cm::Rng rng(action_seed);
+  clam::Rng rng(action_seed);
   env.reset(seed);
   std::vector<float> o(env.obs_dim()), a(env.act_dim());
   for (int i = 0; i < steps; ++i) {
@@ -179,7 +180,7 @@ TEST_CASE("halfcheetah: dt 0.05, reward = forward velocity - 0.1 |a|^2, never te
   CHECK(r.reward == doctest::Approx((env.x_position() - x0) / 0.05 - 0.1 * 6 * 0.25).epsilon(1e-6));
   cm::StepResult s;
   int steps = 1;
-  cm::Rng rng(1);
+  clam::Rng rng(1);
   do {
     for (auto& v : a) v = static_cast<float>(rng.uniform(-1, 1));
     s = env.step(a);

@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "clam_mujoco/png.hpp"
-#include "clam_mujoco/rng.hpp"
+#include <clam/core/rng.hpp>
 
 #ifdef CLAM_TEST_HAVE_ZLIB
 #include <zlib.h>
@@ -52,7 +52,7 @@ std::vector<Chunk> parse(const std::vector<std::uint8_t>& f) {
 }
 
 std::vector<std::uint8_t> test_image(int w, int h, int c, std::uint64_t seed) {
-  clam::mujoco::Rng rng(seed);
+  clam::Rng rng(seed);
   std::vector<std::uint8_t> img(static_cast<std::size_t>(w) * h * c);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
@@ -144,7 +144,7 @@ TEST_CASE("PNG files have a valid structure for gray, RGB and RGBA at every leve
 TEST_CASE("deflate compresses redundant data and stays decodable across block limits") {
   // 200 KB: more than three stored blocks, long matches, and distances up to the window size.
   std::vector<std::uint8_t> data(200000);
-  clam::mujoco::Rng rng(7);
+  clam::Rng rng(7);
   for (std::size_t i = 0; i < data.size(); ++i)
     data[i] = i % 40000 < 1000 ? static_cast<std::uint8_t>(rng.below(256)) : static_cast<std::uint8_t>(i / 97);
   const auto stored = png::zlib_compress(data, 0);

@@ -6,8 +6,9 @@
 
 #include <Eigen/Geometry>
 
+#include <clam/core/rng.hpp>
+
 #include "clam_mujoco/policies.hpp"
-#include "clam_mujoco/rng.hpp"
 #include "clam_mujoco/widowx.hpp"
 
 namespace cm = clam::mujoco;
@@ -36,7 +37,7 @@ TEST_CASE("home pose matches the wx250s kinematics (site at 0.458325, 0, 0.36065
 
 TEST_CASE("DLS IK recovers poses produced by forward kinematics") {
   auto env = make(cm::WidowXTask::reach_block);
-  cm::Rng rng(17);
+  clam::Rng rng(17);
   cm::IkOptions opt;
   opt.iterations = 100;
   opt.tolerance = 1e-10;
@@ -58,7 +59,7 @@ TEST_CASE("DLS IK recovers poses produced by forward kinematics") {
 TEST_CASE("teleporting the gripper reaches workspace points pointing down") {
   auto env = make(cm::WidowXTask::place_in_bin);
   const cm::Workspace& ws = env.workspace();
-  cm::Rng rng(3);
+  clam::Rng rng(3);
   for (int i = 0; i < 25; ++i) {
     const V3 want = ws.clamp(V3(rng.uniform(0.15, 0.45), rng.uniform(-0.25, 0.25), rng.uniform(0.02, 0.28)));
     const double err = env.teleport_ee(want);
@@ -78,7 +79,7 @@ TEST_CASE("delta actions: zero holds still, closed-loop P control reaches target
   for (int i = 0; i < 20; ++i) env.step(a);
   CHECK((env.ee_position() - p0).norm() < 1e-3);  // gravity compensated
 
-  cm::Rng rng(9);
+  clam::Rng rng(9);
   for (int trial = 0; trial < 4; ++trial) {
     env.reset(100 + trial);
     const V3 goal(rng.uniform(0.2, 0.4), rng.uniform(-0.15, 0.15), rng.uniform(0.08, 0.22));

@@ -9,8 +9,10 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <clam/core/rng.hpp>
+
 #include "clam_mujoco/parallel.hpp"
-#include "clam_mujoco/rng.hpp"
+#include "clam_mujoco/seeds.hpp"
 
 namespace clam::mujoco {
 
@@ -34,9 +36,10 @@ ArsConfig ArsConfig::halfcheetah() {
   return c;
 }
 
+// "r2": random numbers from clam::Rng since data format 2 (other streams, so other runs).
 std::string ArsConfig::key() const {
   char buf[256];
-  std::snprintf(buf, sizeof buf, "ars-v2t it=%d N=%d b=%d a=%a nu=%a H=%d shift=%a ev=%d er=%d seed=%llu",
+  std::snprintf(buf, sizeof buf, "ars-v2t r2 it=%d N=%d b=%d a=%a nu=%a H=%d shift=%a ev=%d er=%d seed=%llu",
                 iterations, directions, top, step_size, noise, horizon, reward_shift, eval_every,
                 eval_rollouts, static_cast<unsigned long long>(seed));
   return buf;

@@ -14,8 +14,10 @@
 #include <xtensor/xadapt.hpp>
 #include <xtensor/xnpy.hpp>
 
+#include <clam/core/rng.hpp>
+
 #include "clam_mujoco/parallel.hpp"
-#include "clam_mujoco/rng.hpp"
+#include "clam_mujoco/seeds.hpp"
 
 namespace clam::mujoco {
 namespace fs = std::filesystem;

@@ -6,7 +6,7 @@
 #include <stdexcept>
 
 #include "clam_mujoco/parallel.hpp"
-#include "clam_mujoco/rng.hpp"
+#include "clam_mujoco/seeds.hpp"
 
 namespace clam::mujoco {
 

@@ -4,7 +4,9 @@
 #include <cmath>
 #include <stdexcept>
 
-#include "clam_mujoco/rng.hpp"
+#include <clam/core/rng.hpp>
+
+#include "clam_mujoco/seeds.hpp"
 
 namespace clam::mujoco {
 

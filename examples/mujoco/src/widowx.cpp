@@ -6,7 +6,9 @@
 
 #include <Eigen/Geometry>
 
-#include "clam_mujoco/rng.hpp"
+#include <clam/core/rng.hpp>
+
+#include "clam_mujoco/seeds.hpp"
 
 namespace clam::mujoco {
 namespace {

@@ -13,7 +13,6 @@
 
 #include "clam_mujoco/datagen.hpp"
 #include "clam_mujoco/mj_env.hpp"
-#include "clam_mujoco/rng.hpp"
 #include "clam_mujoco/tasks.hpp"
 
 namespace cm = clam::mujoco;

@@ -24,7 +24,9 @@
 
 namespace clam::mujoco {
 
-inline constexpr int kDataFormatVersion = 1;
+// Version history: 1 first release; 2 random numbers from clam::Rng (other streams than
+// clam_mujoco's former generator, so every data set changed).
+inline constexpr int kDataFormatVersion = 2;
 inline constexpr const char* kRegimes[] = {"unlabeled", "labeled", "expert"};
 
 /// Fractions of episodes per behaviour (normalised when used).

@@ -15,8 +15,9 @@
 #include <string_view>
 #include <vector>
 
+#include <clam/core/rng.hpp>
+
 #include "clam_mujoco/env.hpp"
-#include "clam_mujoco/rng.hpp"
 
 namespace clam::mujoco {
 
