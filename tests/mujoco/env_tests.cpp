@@ -11,6 +11,7 @@
 
 #include <unistd.h>
 
+#include <clam/core/error.hpp>
 #include <clam/core/rng.hpp>
 
 #include "clam_mujoco/locomotion.hpp"
@@ -237,4 +238,39 @@ TEST_CASE("bad or unsuitable MJCF files fail with an error naming the file") {
   CHECK_THROWS_WITH_AS(cm::load_model_from_string("<mujoco><oops/></mujoco>", "inline.xml"),
                        doctest::Contains("'inline.xml'"), std::runtime_error);
   fs::remove_all(broken.parent_path());
+}
+
+TEST_CASE("a model with a non-finite or non-positive simulation option is refused when loaded, naming it") {
+  // Each case: the <option> attribute text and the name the error must give.
+  const std::pair<const char*, const char*> cases[] = {
+      {"timestep=\"nan\"", "timestep"},          {"timestep=\"inf\"", "timestep"},
+      {"timestep=\"0\"", "timestep"},            {"timestep=\"-0.01\"", "timestep"},
+      {"gravity=\"0 0 nan\"", "gravity"},        {"wind=\"inf 0 0\"", "wind"},
+      {"magnetic=\"0 -nan 0\"", "magnetic"},     {"density=\"nan\"", "density"},
+      {"viscosity=\"inf\"", "viscosity"},        {"impratio=\"nan\"", "impratio"},
+      {"tolerance=\"nan\"", "tolerance"},        {"o_margin=\"nan\"", "o_margin"},
+      {"o_solref=\"0.02 nan\"", "o_solref"},     {"o_solimp=\"0.9 0.95 nan 0.5 2\"", "o_solimp"},
+      {"apirate=\"inf\"", "apirate"},            {"noslip_tolerance=\"nan\"", "noslip_tolerance"},
+      {"mpr_tolerance=\"nan\"", "mpr_tolerance"}};
+  for (const auto& [attr, option] : cases) {
+    const std::string text = attr;
+    CAPTURE(text);
+    const std::string xml = std::string("<mujoco><option ") + attr +
+                            "/><worldbody><body><freejoint/><geom type='box' size='.1 .1 .1'/>"
+                            "</body></worldbody></mujoco>";
+    CHECK_THROWS_WITH_AS(cm::load_model_from_string(xml, "opt.xml"),
+                         has("'opt.xml': option '" + std::string(option) + "'"), clam::ConfigError);
+  }
+  // From a file, through an env constructor: the message names the file.
+  std::string hopper(cm::hopper_mjcf());
+  const std::string good = "<option timestep=\"0.002\"";
+  REQUIRE(hopper.find(good) != std::string::npos);
+  hopper.replace(hopper.find(good), good.size(), "<option timestep=\"nan\"");
+  const auto path = temp_file("nan_hopper.xml", hopper);
+  std::string want = path.string();  // (built stepwise: GCC 12 -Wrestrict false positive)
+  want += "': option 'timestep' is nan";
+  CHECK_THROWS_WITH_AS(
+      cm::LocomotionEnv(cm::LocomotionKind::hopper, path, cm::LocomotionConfig::hopper()),
+      has(want), clam::ConfigError);
+  fs::remove_all(path.parent_path());
 }

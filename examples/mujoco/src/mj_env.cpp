@@ -1,9 +1,12 @@
 #include "clam_mujoco/mj_env.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <mutex>
 #include <stdexcept>
+
+#include <clam/core/error.hpp>
 
 #include "clam_mujoco/render.hpp"
 
@@ -24,13 +27,53 @@ void install_error_handler() {
   });
 }
 
+std::string numbers(const mjtNum* v, int n) {
+  std::string s;
+  for (int i = 0; i < n; ++i) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%s%g", i ? " " : "", v[i]);
+    s += b;
+  }
+  return s;
+}
+
+// MuJoCo 2.2.2 parses "nan" and "inf" in <option> (with only a printed warning) and then
+// simulates garbage; refuse them here, naming the option, before any env uses the model.
+void check_options(const mjOption& o, std::string_view what) {
+  auto refuse = [&](const char* option, const mjtNum* v, int n, const char* rule) {
+    throw clam::ConfigError("clam::mujoco: MJCF model '" + std::string(what) + "': option '" + option +
+                            "' is " + numbers(v, n) + " (" + rule + ")");
+  };
+  auto finite = [&](const char* option, const mjtNum* v, int n) {
+    for (int i = 0; i < n; ++i)
+      if (!std::isfinite(v[i])) refuse(option, v, n, "must be finite");
+  };
+  finite("timestep", &o.timestep, 1);
+  if (!(o.timestep > 0)) refuse("timestep", &o.timestep, 1, "must be > 0");
+  finite("apirate", &o.apirate, 1);
+  finite("impratio", &o.impratio, 1);
+  finite("tolerance", &o.tolerance, 1);
+  finite("noslip_tolerance", &o.noslip_tolerance, 1);
+  finite("mpr_tolerance", &o.mpr_tolerance, 1);
+  finite("gravity", o.gravity, 3);
+  finite("wind", o.wind, 3);
+  finite("magnetic", o.magnetic, 3);
+  finite("density", &o.density, 1);
+  finite("viscosity", &o.viscosity, 1);
+  finite("o_margin", &o.o_margin, 1);
+  finite("o_solref", o.o_solref, mjNREF);
+  finite("o_solimp", o.o_solimp, mjNIMP);
+}
+
 ModelPtr check_loaded(mjModel* m, const char* err, std::string_view what) {
   if (m == nullptr) {
     std::string msg = "clam::mujoco: cannot load MJCF model '" + std::string(what) + "'";
     if (err[0] != '\0') msg += ": " + std::string(err);
     throw std::runtime_error(msg);
   }
-  return ModelPtr(m);
+  ModelPtr model(m);
+  check_options(model->opt, what);
+  return model;
 }
 
 }  // namespace
