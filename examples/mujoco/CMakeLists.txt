@@ -17,6 +17,7 @@ add_library(clam_mujoco STATIC
   src/tasks.cpp
   src/datagen.cpp
   src/evaluate.cpp
+  src/frames.cpp
   src/render.cpp)
 add_library(clam::mujoco ALIAS clam_mujoco)
 target_include_directories(clam_mujoco PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -2,6 +2,7 @@
 // regeneration when stale, independence of the thread count.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -14,6 +15,8 @@
 #include <xtensor/xtensor.hpp>
 
 #include "clam_mujoco/datagen.hpp"
+#include "clam_mujoco/frames.hpp"
+#include "clam_mujoco/render.hpp"
 
 namespace cm = clam::mujoco;
 namespace fs = std::filesystem;
@@ -221,4 +224,118 @@ TEST_CASE("bad configurations are rejected naming the field") {
   CHECK_THROWS_WITH_AS(cm::ensure_task_data("no-such-task", bad, tiny(), nullptr),
                        doctest::Contains("unknown task 'no-such-task'"), std::invalid_argument);
   CHECK_FALSE(fs::exists(bad));  // nothing written for a bad name
+}
+
+namespace {
+cm::DataConfig tiny_with_frames() {
+  cm::DataConfig c = tiny();
+  c.unlabeled_episodes = 3;
+  c.labeled_episodes = 2;
+  c.expert_episodes = 2;
+  c.manipulation_steps = 12;
+  c.reference_rollouts = 2;
+  c.frames = cm::FrameSize{64, 64};
+  return c;
+}
+}  // namespace
+
+TEST_CASE("frames.npy: a uint8 (N, 64, 64, 3) frame per observation, cached like the states, any thread count") {
+  std::string why;
+  if (!cm::rendering_available(&why)) {
+    MESSAGE("EGL unavailable here: " << why);
+    const fs::path root = temp_root("frames-noegl");
+    CHECK_THROWS_WITH_AS(cm::ensure_task_data("push-button", root, tiny_with_frames(), nullptr),
+                         doctest::Contains("headless rendering unavailable"), std::runtime_error);
+    fs::remove_all(root);
+    return;
+  }
+  const fs::path a = temp_root("frames1"), b = temp_root("frames2"), plain = temp_root("frames-none");
+  cm::DataConfig cfg = tiny_with_frames();
+  cfg.threads = 1;
+  const auto d = cm::ensure_task_data("push-button", a, cfg, nullptr);
+  REQUIRE(d.frames.has_value());
+  CHECK(*d.frames == cm::FrameSize{64, 64});
+  CHECK(cm::read_task_meta(a / "push-button").frames == d.frames);
+  cfg.threads = 2;
+  cm::ensure_task_data("push-button", b, cfg, nullptr);
+  cm::DataConfig states_only = cfg;
+  states_only.frames.reset();
+  const auto p = cm::ensure_task_data("push-button", plain, states_only, nullptr);
+  CHECK_FALSE(p.frames.has_value());
+  for (const char* r : cm::kRegimes) {
+    CAPTURE(r);
+    const fs::path dir = a / "push-button" / r;
+    CHECK(npy_descr(dir / "frames.npy") == "|u1");
+    const auto frames = xt::load_npy<std::uint8_t>((dir / "frames.npy").string());
+    const auto obs = xt::load_npy<float>((dir / "observations.npy").string());
+    REQUIRE(frames.dimension() == 4);
+    CHECK(frames.shape()[0] == obs.shape()[0]);
+    CHECK(frames.shape()[1] == 64);
+    CHECK(frames.shape()[2] == 64);
+    CHECK(frames.shape()[3] == 3);
+    CHECK(slurp(dir / "frames.npy") == slurp(b / "push-button" / r / "frames.npy"));
+    // Frames are an addition: the states are the same with or without them.
+    for (const char* f : {"observations.npy", "actions.npy", "episode_lengths.npy"})
+      CHECK(slurp(dir / f) == slurp(plain / "push-button" / r / f));
+    CHECK_FALSE(fs::exists(plain / "push-button" / r / "frames.npy"));
+  }
+  // The frame settings are part of the cache key; a missing frames.npy makes the set stale.
+  CHECK_FALSE(cm::ensure_task_data("push-button", a, cfg, nullptr).regenerated);
+  cm::DataConfig bigger = cfg;
+  bigger.frames = cm::FrameSize{32, 32};
+  CHECK(cm::config_hash(bigger, "push-button") != cm::config_hash(cfg, "push-button"));
+  CHECK(cm::config_hash(states_only, "push-button") != cm::config_hash(cfg, "push-button"));
+  CHECK_FALSE(cm::load_task_data("push-button", a, bigger).has_value());
+  CHECK_FALSE(cm::load_task_data("push-button", a, states_only).has_value());
+  fs::remove(a / "push-button" / "expert" / "frames.npy");
+  CHECK_FALSE(cm::load_task_data("push-button", a, cfg).has_value());
+  CHECK(cm::ensure_task_data("push-button", a, cfg, nullptr).regenerated);
+  CHECK(slurp(a / "push-button" / "expert" / "frames.npy") == slurp(b / "push-button" / "expert" / "frames.npy"));
+  // Bad sizes are refused naming the field.
+  bigger.frames = cm::FrameSize{4, 64};
+  CHECK_THROWS_WITH_AS(bigger.validate(), doctest::Contains("'frames.width'"), std::invalid_argument);
+  for (const auto& root : {a, b, plain}) fs::remove_all(root);
+}
+
+TEST_CASE("write_frames_npy: row t is observation t as the task camera sees it") {
+  if (!cm::rendering_available()) return;  // the case above checks the error
+  auto task = cm::make_task("reach-block", tiny().task_options());
+  auto env = task->env_factory()();
+  // Two recorded episodes, rendering each state while recording, to compare with the replay.
+  std::vector<std::vector<float>> obs(2), act(2);
+  std::vector<std::uint8_t> seen;
+  const std::uint64_t seeds[2] = {11, 12};
+  for (int e = 0; e < 2; ++e) {
+    auto policy = task->make_policy(cm::Behaviour::play);
+    env->reset(seeds[e]);
+    policy->reset(seeds[e] + 100);
+    std::vector<float> o(env->obs_dim()), a(env->act_dim());
+    for (int t = 0; t < 6; ++t) {
+      env->observation(o);
+      const auto frame = env->render(64, 64);
+      seen.insert(seen.end(), frame.begin(), frame.end());
+      policy->act(o, a);
+      for (int k = 0; k < env->act_dim(); ++k) a[k] = std::clamp(a[k], env->action_low()[k], env->action_high()[k]);
+      obs[e].insert(obs[e].end(), o.begin(), o.end());
+      act[e].insert(act[e].end(), a.begin(), a.end());
+      env->step(a);
+    }
+  }
+  const fs::path dir = temp_root("write-frames");
+  fs::create_directories(dir);
+  const std::vector<cm::RecordedEpisode> recorded{{seeds[0], obs[0], act[0]}, {seeds[1], obs[1], act[1]}};
+  long reported = 0;
+  cm::write_frames_npy(dir / "frames.npy", recorded, task->env_factory(), {64, 64}, 2,
+                       [&](long n) { reported += n; });
+  CHECK(reported == 12);
+  const auto frames = xt::load_npy<std::uint8_t>((dir / "frames.npy").string());
+  REQUIRE(frames.size() == seen.size());
+  CHECK(std::equal(frames.begin(), frames.end(), seen.begin()));
+  // A replay that does not reproduce the recorded states is refused, not written silently.
+  std::vector<float> wrong = obs[1];
+  wrong[3 * env->obs_dim()] += 0.5f;
+  const std::vector<cm::RecordedEpisode> bad{{seeds[1], wrong, act[1]}};
+  CHECK_THROWS_WITH_AS(cm::write_frames_npy(dir / "bad.npy", bad, task->env_factory(), {64, 64}, 1),
+                       doctest::Contains("diverged at step 3"), std::runtime_error);
+  fs::remove_all(dir);
 }

@@ -16,7 +16,9 @@
 
 #include <clam/core/rng.hpp>
 
+#include "clam_mujoco/frames.hpp"
 #include "clam_mujoco/parallel.hpp"
+#include "clam_mujoco/render.hpp"
 #include "clam_mujoco/seeds.hpp"
 
 namespace clam::mujoco {
@@ -27,6 +29,7 @@ namespace {
 constexpr const char* kGeneratorRevision = "clam-mujoco-datagen r1";
 constexpr const char* kNpyFiles[] = {"observations.npy", "episode_lengths.npy", "actions.npy",
                                      "rewards.npy"};
+constexpr const char* kFramesFile = "frames.npy";
 
 std::string hexf(double x) {
   char b[40];
@@ -118,6 +121,10 @@ void DataConfig::validate() const {
   need(locomotion_steps >= 2, "locomotion_steps", locomotion_steps);
   need(manipulation_steps == 0 || manipulation_steps >= 2, "manipulation_steps", manipulation_steps);
   need(reference_rollouts >= 1, "reference_rollouts", reference_rollouts);
+  if (frames) {
+    need(frames->width >= 8 && frames->width <= 1024, "frames.width", frames->width);
+    need(frames->height >= 8 && frames->height <= 1024, "frames.height", frames->height);
+  }
   for (const auto* m : {&unlabeled_mix, &labeled_mix}) {
     const char* f = m == &unlabeled_mix ? "unlabeled_mix" : "labeled_mix";
     double sum = 0;
@@ -144,6 +151,7 @@ std::string DataConfig::describe(std::string_view task) const {
   else
     os << "; steps " << manipulation_steps;
   os << "; refs " << reference_rollouts << "; seed " << seed;
+  if (frames) os << "; frames " << frames->width << "x" << frames->height;
   return os.str();
 }
 
@@ -195,6 +203,22 @@ double num(const Meta& m, const fs::path& f, const std::string& key) {
   return x;
 }
 
+std::string frames_text(const std::optional<FrameSize>& frames) {
+  return frames ? std::to_string(frames->width) + "x" + std::to_string(frames->height) : "none";
+}
+
+std::optional<FrameSize> parse_frames(const Meta& m, const fs::path& f) {
+  const std::string& v = field(m, f, "frames");
+  if (v == "none") return std::nullopt;
+  FrameSize size;
+  char tail = 0;
+  if (std::sscanf(v.c_str(), "%dx%d%c", &size.width, &size.height, &tail) != 2 || size.width < 1 ||
+      size.height < 1 || size.width > 4096 || size.height > 4096)
+    throw std::runtime_error("clam::mujoco: meta file '" + f.string() + "': field 'frames' has bad value '" +
+                             v + "' (expected 'none' or WIDTHxHEIGHT)");
+  return size;
+}
+
 TaskData parse_meta(const fs::path& dir) {
   const fs::path f = dir / "meta.txt";
   const Meta m = read_meta_file(f);
@@ -243,6 +267,7 @@ TaskData parse_meta(const fs::path& dir) {
     d.regimes[r] = rs;
   }
   d.expert_description = field(m, f, "expert_policy");
+  d.frames = parse_frames(m, f);
   d.generation_seconds = num(m, f, "generation_seconds");
   return d;
 }
@@ -264,7 +289,8 @@ void write_meta(const fs::path& dir, const TaskData& d, const std::string& descr
        << "max_episode_steps = " << d.max_episode_steps << "\n"
        << "scoring = " << (d.reference.scoring == Scoring::success_rate ? "success_rate" : "normalized_return")
        << "\n"
-       << "expert_policy = " << d.expert_description << "\n";
+       << "expert_policy = " << d.expert_description << "\n"
+       << "frames = " << frames_text(d.frames) << "\n";
     for (const auto& [b, s] : d.behaviours) {
       const std::string p = "reference." + b + ".";
       os << p << "rollouts = " << s.episodes << "\n"
@@ -294,6 +320,7 @@ struct Episode {
   std::vector<float> obs, act, rew;
   EpisodeStats stats;
   Behaviour behaviour = Behaviour::random;
+  std::uint64_t env_seed = 0;
 };
 
 /// Largest-remainder split of `total` episodes over the mix, then a seeded shuffle.
@@ -388,12 +415,14 @@ RegimeSummary write_regime(const fs::path& dir, const std::vector<Episode>& eps,
   return rs;
 }
 
-bool files_present(const fs::path& dir) {
+bool files_present(const fs::path& dir, bool frames) {
   std::error_code ec;
   if (!fs::is_regular_file(dir / "meta.txt", ec)) return false;
-  for (const char* r : kRegimes)
+  for (const char* r : kRegimes) {
     for (const char* f : kNpyFiles)
       if (!fs::is_regular_file(dir / r / f, ec)) return false;
+    if (frames && !fs::is_regular_file(dir / r / kFramesFile, ec)) return false;
+  }
   return true;
 }
 
@@ -401,7 +430,7 @@ bool files_present(const fs::path& dir) {
 
 std::optional<TaskData> load_task_data(std::string_view task, const fs::path& root, const DataConfig& cfg) {
   const fs::path dir = root / std::string(task);
-  if (!files_present(dir)) return std::nullopt;
+  if (!files_present(dir, cfg.frames.has_value())) return std::nullopt;
   const Meta m = read_meta_file(dir / "meta.txt");
   auto v = m.find("version");
   auto h = m.find("config_hash");
@@ -431,6 +460,10 @@ TaskData ensure_task_data(std::string_view task_name, const fs::path& root, cons
   const auto t0 = std::chrono::steady_clock::now();
   const std::string name(task_name);
   auto task = make_task(name, cfg.task_options());  // unknown names fail before touching disk
+  std::string why;
+  if (cfg.frames && !rendering_available(&why))
+    throw std::runtime_error("clam::mujoco: data for '" + name + "' with frames: headless rendering unavailable: " +
+                             why + " (or generate states only)");
   const fs::path dir = root / name;
   fs::create_directories(dir);
   fs::remove(dir / "meta.txt");  // the data set is stale until meta.txt is rewritten
@@ -448,6 +481,7 @@ TaskData ensure_task_data(std::string_view task_name, const fs::path& root, cons
   td.reference.scoring = task->scoring();
   td.expert_description = task->expert_description();
   td.config_hash = config_hash(cfg, name);
+  td.frames = cfg.frames;
 
   // Reference scores of every behaviour on evaluation seeds disjoint from the data's.
   for (Behaviour b : kAllBehaviours) {
@@ -490,10 +524,10 @@ TaskData ensure_task_data(std::string_view task_name, const fs::path& root, cons
       return [&, env](long e) {
         Episode& ep = eps[e];
         ep.behaviour = who[e];
+        ep.env_seed = mix_seed(rseed, 2 * static_cast<std::uint64_t>(e));
         auto policy = task->make_policy(ep.behaviour);
-        ep.stats = run_episode(*env, *policy, mix_seed(rseed, 2 * static_cast<std::uint64_t>(e)),
-                               mix_seed(rseed, 2 * static_cast<std::uint64_t>(e) + 1), &ep.obs, &ep.act,
-                               &ep.rew);
+        ep.stats = run_episode(*env, *policy, ep.env_seed, mix_seed(rseed, 2 * static_cast<std::uint64_t>(e) + 1),
+                               &ep.obs, &ep.act, &ep.rew);
         progress.tick(ep.stats.length);
       };
     });
@@ -501,6 +535,13 @@ TaskData ensure_task_data(std::string_view task_name, const fs::path& root, cons
     const fs::path tmp = dir / ("." + rname + ".tmp");
     fs::remove_all(tmp);
     td.regimes[rname] = write_regime(tmp, eps, td.obs_dim, td.act_dim);
+    if (cfg.frames) {
+      std::vector<RecordedEpisode> recorded;
+      for (const Episode& ep : eps) recorded.push_back({ep.env_seed, ep.obs, ep.act});
+      Progress frames_progress(log, "[" + name + "] " + rname + " frames", total);
+      write_frames_npy(tmp / kFramesFile, recorded, task->env_factory(), *cfg.frames, cfg.threads,
+                       [&](long length) { frames_progress.tick(length); });
+    }
     fs::remove_all(dir / rname);
     fs::rename(tmp, dir / rname);
   }

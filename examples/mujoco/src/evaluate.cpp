@@ -43,25 +43,26 @@ double ReferenceScores::score(const EvalResult& r) const {
   return scoring == Scoring::success_rate ? r.success_rate() : normalize(r.mean_return());
 }
 
-EpisodeStats run_episode(Env& env, Policy& policy, std::uint64_t env_seed, std::uint64_t policy_seed,
-                         std::vector<float>* observations, std::vector<float>* actions,
-                         std::vector<float>* rewards) {
-  env.reset(env_seed);
-  policy.reset(policy_seed);
-  std::vector<float> obs(env.obs_dim()), act(env.act_dim());
+namespace {
+
+// The control loop shared by every kind of policy: `act(obs, action)` chooses the action.
+template <class Act>
+EpisodeStats rollout(Env& env, Act&& act, std::vector<float>* observations, std::vector<float>* actions,
+                     std::vector<float>* rewards) {
+  std::vector<float> obs(env.obs_dim()), a(env.act_dim());
   EpisodeStats st;
   for (;;) {
     env.observation(obs);
-    policy.act(obs, act);
+    act(std::span<const float>(obs), std::span<float>(a));
     // Store the action the env actually applies (clipped, finite): that is the label.
     for (int i = 0; i < env.act_dim(); ++i) {
-      float a = std::isfinite(act[i]) ? act[i] : 0.0f;
-      a = std::min(std::max(a, env.action_low()[i]), env.action_high()[i]);
-      act[i] = a;
+      float v = std::isfinite(a[i]) ? a[i] : 0.0f;
+      v = std::min(std::max(v, env.action_low()[i]), env.action_high()[i]);
+      a[i] = v;
     }
     if (observations) observations->insert(observations->end(), obs.begin(), obs.end());
-    if (actions) actions->insert(actions->end(), act.begin(), act.end());
-    const StepResult r = env.step(act);
+    if (actions) actions->insert(actions->end(), a.begin(), a.end());
+    const StepResult r = env.step(a);
     if (rewards) rewards->push_back(static_cast<float>(r.reward));
     st.ret += r.reward;
     st.success = st.success || r.success;
@@ -71,8 +72,11 @@ EpisodeStats run_episode(Env& env, Policy& policy, std::uint64_t env_seed, std::
   return st;
 }
 
-EvalResult evaluate(const EnvFactory& make_env, const PolicyFactory& make_policy, int n_rollouts,
-                    std::uint64_t seed, int threads) {
+// n rollouts, one env and one policy (from `make_policy`) per worker; `run(env, policy, env_seed,
+// policy_seed)` plays one episode.
+template <class Factory, class Run>
+EvalResult evaluate_rollouts(const EnvFactory& make_env, const Factory& make_policy, int n_rollouts,
+                             std::uint64_t seed, int threads, Run run) {
   if (n_rollouts < 1) throw std::invalid_argument("evaluate: n_rollouts must be >= 1");
   EvalResult res;
   res.returns.resize(n_rollouts);
@@ -82,16 +86,60 @@ EvalResult evaluate(const EnvFactory& make_env, const PolicyFactory& make_policy
     auto env = make_env();
     auto policy = make_policy();
     if (!env || !policy) throw std::runtime_error("evaluate: factory returned null");
-    return [&, env = std::shared_ptr<Env>(std::move(env)),
-            policy = std::shared_ptr<Policy>(std::move(policy))](long i) {
-      const EpisodeStats st = run_episode(*env, *policy, mix_seed(seed, 2 * static_cast<std::uint64_t>(i)),
-                                          mix_seed(seed, 2 * static_cast<std::uint64_t>(i) + 1));
+    using P = typename decltype(policy)::element_type;
+    return [&, env = std::shared_ptr<Env>(std::move(env)), policy = std::shared_ptr<P>(std::move(policy))](long i) {
+      const EpisodeStats st = run(*env, *policy, mix_seed(seed, 2 * static_cast<std::uint64_t>(i)),
+                                  mix_seed(seed, 2 * static_cast<std::uint64_t>(i) + 1));
       res.returns[i] = st.ret;
       res.successes[i] = st.success ? 1 : 0;
       res.lengths[i] = st.length;
     };
   });
   return res;
+}
+
+}  // namespace
+
+EpisodeStats run_episode(Env& env, Policy& policy, std::uint64_t env_seed, std::uint64_t policy_seed,
+                         std::vector<float>* observations, std::vector<float>* actions,
+                         std::vector<float>* rewards) {
+  env.reset(env_seed);
+  policy.reset(policy_seed);
+  return rollout(env, [&](std::span<const float> obs, std::span<float> a) { policy.act(obs, a); }, observations,
+                 actions, rewards);
+}
+
+EpisodeStats run_episode(Env& env, ImagePolicy& policy, FrameSize frames, std::uint64_t env_seed,
+                         std::uint64_t policy_seed) {
+  std::vector<std::uint8_t> frame(frames.bytes());
+  env.reset(env_seed);
+  policy.reset(policy_seed);
+  return rollout(
+      env,
+      [&](std::span<const float> obs, std::span<float> a) {
+        env.render(frames.width, frames.height, frame);
+        policy.act(obs, frame, a);
+      },
+      nullptr, nullptr, nullptr);
+}
+
+EvalResult evaluate(const EnvFactory& make_env, const PolicyFactory& make_policy, int n_rollouts,
+                    std::uint64_t seed, int threads) {
+  return evaluate_rollouts(make_env, make_policy, n_rollouts, seed, threads,
+                           [](Env& env, Policy& p, std::uint64_t es, std::uint64_t ps) {
+                             return run_episode(env, p, es, ps);
+                           });
+}
+
+EvalResult evaluate(const EnvFactory& make_env, const ImagePolicyFactory& make_policy, FrameSize frames,
+                    int n_rollouts, std::uint64_t seed, int threads) {
+  if (frames.width < 1 || frames.height < 1)
+    throw std::invalid_argument("evaluate: bad frame size " + std::to_string(frames.width) + "x" +
+                                std::to_string(frames.height));
+  return evaluate_rollouts(make_env, make_policy, n_rollouts, seed, threads,
+                           [frames](Env& env, ImagePolicy& p, std::uint64_t es, std::uint64_t ps) {
+                             return run_episode(env, p, frames, es, ps);
+                           });
 }
 
 namespace {

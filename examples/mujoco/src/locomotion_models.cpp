@@ -23,17 +23,17 @@ std::string_view hopper_mjcf() {
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.25 0.3 0.35" rgb2="0.35 0.4 0.45"
              width="128" height="128"/>
-    <material name="grid" texture="grid" texrepeat="16 16" reflectance="0.1"/>
+    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true" reflectance="0.1"/>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.5 0.65 0.8" rgb2="0.1 0.15 0.2"
              width="64" height="64"/>
   </asset>
   <worldbody>
     <light cutoff="100" diffuse="1 1 1" dir="0 0 -1.3" directional="true" exponent="1"
            pos="0 0 1.3" specular="0.1 0.1 0.1"/>
-    <geom name="floor" type="plane" size="40 40 0.125" condim="3" material="grid"
+    <geom name="floor" type="plane" size="400 400 400" condim="3" material="grid"
           rgba="0.8 0.9 0.8 1"/>
     <body name="torso" pos="0 0 1.25">
-      <camera name="track" mode="trackcom" pos="0 -3 -0.25" xyaxes="1 0 0 0 0 1"/>
+      <camera name="track" mode="trackcom" pos="0 -2.4 -0.1" xyaxes="1 0 0 0 0.139 0.990"/>
       <joint name="rootx" type="slide" axis="1 0 0" limited="false" armature="0" damping="0"/>
       <joint name="rootz" type="slide" axis="0 0 1" limited="false" armature="0" damping="0"
              ref="1.25"/>
@@ -82,17 +82,17 @@ std::string_view halfcheetah_mjcf() {
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.25 0.3 0.35" rgb2="0.35 0.4 0.45"
              width="128" height="128"/>
-    <material name="grid" texture="grid" texrepeat="40 40" reflectance="0.1"/>
+    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true" reflectance="0.1"/>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.5 0.65 0.8" rgb2="0.1 0.15 0.2"
              width="64" height="64"/>
   </asset>
   <worldbody>
     <light cutoff="100" diffuse="1 1 1" dir="0 0 -1.3" directional="true" exponent="1"
            pos="0 0 1.3" specular="0.1 0.1 0.1"/>
-    <geom name="floor" type="plane" size="40 40 40" conaffinity="1" condim="3" material="grid"
+    <geom name="floor" type="plane" size="400 400 400" conaffinity="1" condim="3" material="grid"
           rgba="0.8 0.9 0.8 1"/>
     <body name="torso" pos="0 0 0.7">
-      <camera name="track" mode="trackcom" pos="0 -3 0.3" xyaxes="1 0 0 0 0 1"/>
+      <camera name="track" mode="trackcom" pos="0 -2.2 0.25" xyaxes="1 0 0 0 0.208 0.978"/>
       <joint name="rootx" type="slide" axis="1 0 0" limited="false" armature="0" damping="0"
              stiffness="0"/>
       <joint name="rootz" type="slide" axis="0 0 1" limited="false" armature="0" damping="0"

@@ -167,9 +167,20 @@ void MjEnv::clip_action(std::span<const float> in, std::span<float> out) const {
   }
 }
 
-std::vector<std::uint8_t> MjEnv::render(int width, int height) {
+void MjEnv::render(int width, int height, std::span<std::uint8_t> out) {
   if (!renderer_) renderer_ = std::make_unique<Renderer>(*model_);
-  return renderer_->render(*data_, width, height, camera_);
+  renderer_->render(*data_, width, height, camera_, out);
+}
+
+std::vector<int> MjEnv::render_geom_ids(int width, int height) {
+  if (!renderer_) renderer_ = std::make_unique<Renderer>(*model_);
+  return renderer_->render_geom_ids(*data_, width, height, camera_);
+}
+
+void MjEnv::set_camera(const std::string& name) {
+  if (!name.empty() && mj_name2id(model_.get(), mjOBJ_CAMERA, name.c_str()) < 0)
+    throw std::invalid_argument("clam::mujoco: model '" + source_ + "' has no camera named '" + name + "'");
+  camera_ = name;
 }
 
 }  // namespace clam::mujoco

@@ -109,6 +109,11 @@ struct Renderer::Impl {
   bool have_context = false;
   bool fast = true;
   int buf_w = 0, buf_h = 0;
+  std::vector<std::uint8_t> row_buf;  // for flipping rows in place
+
+  void draw(const mjData& data, int width, int height, const std::string& camera_name,
+            bool segmentation);
+  void read_rgb(int width, int height, std::span<std::uint8_t> out);
 
   void make_current() {
     eglBindAPI(EGL_OPENGL_API);  // the bound API is per thread
@@ -161,6 +166,8 @@ Renderer::Renderer(const mjModel& model) : impl_(std::make_unique<Impl>()) {
   mjv_makeScene(impl_->model, &impl_->scene, 2000);
   mjv_defaultCamera(&impl_->camera);
   mjv_defaultOption(&impl_->option);
+  // Sites are markers for code (the gripper's "ee" point), not things a camera would see.
+  for (int g = 0; g < mjNGROUP; ++g) impl_->option.sitegroup[g] = 0;
   mjr_defaultContext(&impl_->context);
 }
 
@@ -177,44 +184,108 @@ Renderer::~Renderer() {
   if (impl_->model) mj_deleteModel(impl_->model);
 }
 
-std::vector<std::uint8_t> Renderer::render(const mjData& data, int width, int height,
-                                           const std::string& camera) {
+namespace {
+void check_size(int width, int height) {
   if (width < 1 || height < 1 || width > 4096 || height > 4096)
-    throw std::invalid_argument("clam::mujoco::Renderer: bad frame size " +
-                                std::to_string(width) + "x" + std::to_string(height));
-  Impl& s = *impl_;
-  s.make_current();
-  const bool fast = std::max(width, height) <= 128;
-  if (!s.have_context || width > s.buf_w || height > s.buf_h || fast != s.fast)
-    s.build(std::max(width, s.have_context && fast == s.fast ? s.buf_w : 0),
-            std::max(height, s.have_context && fast == s.fast ? s.buf_h : 0), fast);
+    throw std::invalid_argument("clam::mujoco::Renderer: bad frame size " + std::to_string(width) +
+                                "x" + std::to_string(height));
+}
+}  // namespace
 
-  const int cam = camera.empty() ? -1 : mj_name2id(s.model, mjOBJ_CAMERA, camera.c_str());
-  if (cam >= 0) {
-    s.camera.type = mjCAMERA_FIXED;
-    s.camera.fixedcamid = cam;
+void Renderer::Impl::draw(const mjData& data, int width, int height, const std::string& camera_name,
+                          bool segmentation) {
+  check_size(width, height);
+  make_current();
+  const bool fast_mode = std::max(width, height) <= 128;
+  if (!have_context || width > buf_w || height > buf_h || fast_mode != fast)
+    build(std::max(width, have_context && fast_mode == fast ? buf_w : 0),
+          std::max(height, have_context && fast_mode == fast ? buf_h : 0), fast_mode);
+
+  if (camera_name.empty()) {
+    mjv_defaultFreeCamera(model, &camera);
   } else {
-    mjv_defaultFreeCamera(s.model, &s.camera);
+    const int cam = mj_name2id(model, mjOBJ_CAMERA, camera_name.c_str());
+    if (cam < 0)
+      throw std::invalid_argument("clam::mujoco::Renderer: the model has no camera named '" +
+                                  camera_name + "'");
+    camera.type = mjCAMERA_FIXED;
+    camera.fixedcamid = cam;
   }
   // mjv_updateScene only reads the state; MuJoCo's signature is not const-correct.
-  mjv_updateScene(s.model, const_cast<mjData*>(&data), &s.option, nullptr, &s.camera, mjCAT_ALL,
-                  &s.scene);
+  mjv_updateScene(model, const_cast<mjData*>(&data), &option, nullptr, &camera, mjCAT_ALL, &scene);
+  const unsigned char segment = scene.flags[mjRND_SEGMENT], idcolor = scene.flags[mjRND_IDCOLOR];
+  const unsigned char skybox = scene.flags[mjRND_SKYBOX];
+  if (segmentation) {
+    scene.flags[mjRND_SEGMENT] = 1;
+    scene.flags[mjRND_IDCOLOR] = 1;
+    scene.flags[mjRND_SKYBOX] = 0;
+  }
   const mjrRect viewport{0, 0, width, height};
-  mjr_setBuffer(mjFB_OFFSCREEN, &s.context);
-  mjr_render(viewport, &s.scene, &s.context);
-  std::vector<std::uint8_t> rgb(static_cast<std::size_t>(width) * height * 3);
-  mjr_readPixels(rgb.data(), nullptr, viewport, &s.context);
+  mjr_setBuffer(mjFB_OFFSCREEN, &context);
+  mjr_render(viewport, &scene, &context);
+  scene.flags[mjRND_SEGMENT] = segment;
+  scene.flags[mjRND_IDCOLOR] = idcolor;
+  scene.flags[mjRND_SKYBOX] = skybox;
+}
+
+void Renderer::Impl::read_rgb(int width, int height, std::span<std::uint8_t> out) {
+  const mjrRect viewport{0, 0, width, height};
+  mjr_readPixels(out.data(), nullptr, viewport, &context);
   // OpenGL returns the bottom row first; flip to the usual top-first image order.
   const std::size_t row = static_cast<std::size_t>(width) * 3;
-  std::vector<std::uint8_t> tmp(row);
+  if (row_buf.size() < row) row_buf.resize(row);
   for (int y = 0; y < height / 2; ++y) {
-    std::uint8_t* a = rgb.data() + y * row;
-    std::uint8_t* b = rgb.data() + (height - 1 - y) * row;
-    std::memcpy(tmp.data(), a, row);
+    std::uint8_t* a = out.data() + y * row;
+    std::uint8_t* b = out.data() + (height - 1 - y) * row;
+    std::memcpy(row_buf.data(), a, row);
     std::memcpy(a, b, row);
-    std::memcpy(b, tmp.data(), row);
+    std::memcpy(b, row_buf.data(), row);
   }
+}
+
+void Renderer::render(const mjData& data, int width, int height, const std::string& camera,
+                      std::span<std::uint8_t> out) {
+  check_size(width, height);
+  const std::size_t need = static_cast<std::size_t>(width) * height * 3;
+  if (out.size() != need)
+    throw std::invalid_argument("clam::mujoco::Renderer: output has " + std::to_string(out.size()) +
+                                " bytes, a " + std::to_string(width) + "x" + std::to_string(height) +
+                                " RGB frame needs " + std::to_string(need));
+  impl_->draw(data, width, height, camera, false);
+  impl_->read_rgb(width, height, out);
+}
+
+std::vector<std::uint8_t> Renderer::render(const mjData& data, int width, int height,
+                                           const std::string& camera) {
+  check_size(width, height);
+  std::vector<std::uint8_t> rgb(static_cast<std::size_t>(width) * height * 3);
+  render(data, width, height, camera, rgb);
   return rgb;
+}
+
+std::vector<int> Renderer::render_geom_ids(const mjData& data, int width, int height,
+                                           const std::string& camera) {
+  check_size(width, height);
+  Impl& s = *impl_;
+  s.draw(data, width, height, camera, true);
+  std::vector<std::uint8_t> rgb(static_cast<std::size_t>(width) * height * 3);
+  s.read_rgb(width, height, rgb);
+  // With mjRND_IDCOLOR every scene geom is drawn in the colour segid + 1 (0 = nothing).
+  std::vector<int> geom_of_segment;
+  for (int g = 0; g < s.scene.ngeom; ++g) {
+    const mjvGeom& vg = s.scene.geoms[g];
+    if (vg.segid < 0) continue;
+    if (static_cast<std::size_t>(vg.segid) >= geom_of_segment.size())
+      geom_of_segment.resize(static_cast<std::size_t>(vg.segid) + 1, -1);
+    geom_of_segment[static_cast<std::size_t>(vg.segid)] = vg.objtype == mjOBJ_GEOM ? vg.objid : -1;
+  }
+  std::vector<int> ids(static_cast<std::size_t>(width) * height, -1);
+  for (std::size_t p = 0; p < ids.size(); ++p) {
+    const long seg = rgb[3 * p] + (rgb[3 * p + 1] << 8) + (rgb[3 * p + 2] << 16) - 1L;
+    if (seg >= 0 && static_cast<std::size_t>(seg) < geom_of_segment.size())
+      ids[p] = geom_of_segment[static_cast<std::size_t>(seg)];
+  }
+  return ids;
 }
 
 #else  // !CLAM_MUJOCO_HAVE_EGL
@@ -232,7 +303,13 @@ Renderer::Renderer(const mjModel&) {
       "without EGL (install libegl-dev and reconfigure)");
 }
 Renderer::~Renderer() = default;
+void Renderer::render(const mjData&, int, int, const std::string&, std::span<std::uint8_t>) {
+  throw std::runtime_error("clam::mujoco::Renderer: built without EGL");
+}
 std::vector<std::uint8_t> Renderer::render(const mjData&, int, int, const std::string&) {
+  throw std::runtime_error("clam::mujoco::Renderer: built without EGL");
+}
+std::vector<int> Renderer::render_geom_ids(const mjData&, int, int, const std::string&) {
   throw std::runtime_error("clam::mujoco::Renderer: built without EGL");
 }
 

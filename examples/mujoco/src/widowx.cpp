@@ -66,7 +66,9 @@ WidowXEnv::WidowXEnv(ModelPtr model, std::string source, WidowXConfig cfg)
                              "': WidowX env needs the Euler or implicit integrator "
                              "(gravity compensation is applied between mj_step1 and mj_step2)");
   bind();
-  camera_ = mj_name2id(model_.get(), mjOBJ_CAMERA, "front") >= 0 ? "front" : "";
+  // The task camera: over the shoulder (built-in scenes), else a user model's "front", else free.
+  for (const char* cam : {"shoulder", "front"})
+    if (camera_.empty() && mj_name2id(model_.get(), mjOBJ_CAMERA, cam) >= 0) camera_ = cam;
   reset(0);
 }
 

@@ -9,7 +9,10 @@
 // Collision groups: the table, objects, palm and fingers collide (contype/conaffinity bit 1);
 // the other arm links only carry contype 2 and conaffinity 0, so they collide with nothing
 // (keeps contact counts, and cost, low; the IK keeps them above the table).
+#include <cstdio>
 #include <string>
+
+#include <Eigen/Geometry>
 
 #include "clam_mujoco/widowx.hpp"
 
@@ -56,6 +59,7 @@ constexpr const char* kHeader = R"MJCF(
           condim="3" friction="1 0.005 0.0001"/>
     <camera name="front" pos="0.05 -0.62 0.5" xyaxes="0.927 -0.374 0 0.206 0.510 0.835" fovy="45"/>
     <camera name="top" pos="0.32 0 0.9" xyaxes="0 1 0 -1 0 0" fovy="50"/>
+    @SHOULDER@
     <body name="base_link" childclass="arm">
       <geom type="cylinder" size="0.055 0.025" pos="0 0 0.025" mass="1.0"/>
       <body name="shoulder_link" pos="0 0 0.072">
@@ -127,11 +131,11 @@ constexpr const char* kButton = R"MJCF(
 // on a vertical hinge at the cabinet's +y front edge and swings toward the robot (-x) when open.
 constexpr const char* kMicrowave = R"MJCF(
     <body name="cabinet" pos="0.34 -0.06 0">
-      <geom class="object" type="box" size="0.07 0.09 0.004" pos="0.07 0 0.004" rgba="0.75 0.75 0.78 1"/>
-      <geom class="object" type="box" size="0.07 0.09 0.006" pos="0.07 0 0.134" rgba="0.75 0.75 0.78 1"/>
-      <geom class="object" type="box" size="0.005 0.09 0.065" pos="0.135 0 0.069" rgba="0.7 0.7 0.73 1"/>
-      <geom class="object" type="box" size="0.07 0.005 0.065" pos="0.07 0.085 0.069" rgba="0.7 0.7 0.73 1"/>
-      <geom class="object" type="box" size="0.07 0.005 0.065" pos="0.07 -0.085 0.069" rgba="0.7 0.7 0.73 1"/>
+      <geom class="object" type="box" size="0.07 0.09 0.004" pos="0.07 0 0.004" rgba="0.55 0.55 0.58 1"/>
+      <geom class="object" type="box" size="0.07 0.09 0.006" pos="0.07 0 0.134" rgba="0.55 0.55 0.58 1"/>
+      <geom class="object" type="box" size="0.005 0.09 0.065" pos="0.135 0 0.069" rgba="0.5 0.5 0.53 1"/>
+      <geom class="object" type="box" size="0.07 0.005 0.065" pos="0.07 0.085 0.069" rgba="0.5 0.5 0.53 1"/>
+      <geom class="object" type="box" size="0.07 0.005 0.065" pos="0.07 -0.085 0.069" rgba="0.5 0.5 0.53 1"/>
       <body name="door" pos="0 0.09 0">
         <joint name="door" type="hinge" axis="0 0 -1" limited="true" range="0 1.7" damping="0.3"
                frictionloss="0.05" armature="0.002"/>
@@ -177,10 +181,29 @@ constexpr const char* kActuators = R"MJCF(
 </mujoco>
 )MJCF";
 
+// A fixed camera at `pos` looking at `target` with the world's z up in the picture (MJCF
+// xyaxes: the camera's right and up axes; it looks along its -z).
+std::string look_at_camera(const char* name, const Eigen::Vector3d& pos, const Eigen::Vector3d& target,
+                           double fovy_degrees) {
+  const Eigen::Vector3d forward = (target - pos).normalized();
+  const Eigen::Vector3d right = forward.cross(Eigen::Vector3d::UnitZ()).normalized();
+  const Eigen::Vector3d up = right.cross(forward);
+  char b[320];
+  std::snprintf(b, sizeof b, "<camera name=\"%s\" pos=\"%.4f %.4f %.4f\" xyaxes=\"%.6f %.6f %.6f %.6f %.6f %.6f\" fovy=\"%.1f\"/>",
+                name, pos.x(), pos.y(), pos.z(), right.x(), right.y(), right.z(), up.x(), up.y(), up.z(),
+                fovy_degrees);
+  return b;
+}
+
 }  // namespace
 
 std::string widowx_mjcf(WidowXTask task) {
   std::string xml = kHeader;
+  // The policy's camera (docs/experiments.md, Rendering): over the robot's shoulder, 15 cm
+  // behind and 22 cm to the right of the base, 55 cm up, looking down at the middle of the
+  // objects' area; chosen so every object and the gripper stay visible at 64x64 (tested).
+  xml.replace(xml.find("@SHOULDER@"), 10,
+              look_at_camera("shoulder", {-0.15, -0.22, 0.55}, {0.32, 0.0, 0.03}, 38.0));
   switch (task) {
     case WidowXTask::reach_block: xml += kBlock; break;
     case WidowXTask::push_button: xml += kButton; break;

@@ -2,7 +2,7 @@
 //
 //   clam-mujoco-data [--root runs/data] [--task NAME|all] [--scale default|paper]
 //                    [--unlabeled N] [--labeled N] [--expert N] [--loco-steps N]
-//                    [--threads N] [--force] [--speed] [--list]
+//                    [--frames S] [--threads N] [--force] [--speed] [--list]
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -27,6 +27,8 @@ namespace {
                "  --scale S           default (small, minutes) or paper (1000/50/20, 1000 steps)\n"
                "  --unlabeled N --labeled N --expert N   episodes per regime\n"
                "  --loco-steps N      hopper/halfcheetah episode length\n"
+               "  --frames S          also render frames.npy: S x S RGB from the task camera (e.g. 64;\n"
+               "                      default 0 = states only); keep such data under its own --root\n"
                "  --threads N         worker threads (default all cores; data do not depend on it)\n"
                "  --force             regenerate even if the cache is up to date\n"
                "  --speed             measure env steps/s (random actions, one thread) and exit\n"
@@ -78,7 +80,7 @@ int main(int argc, char** argv) {
   std::filesystem::path root = "runs/data";
   std::vector<std::string> tasks;
   cm::DataConfig cfg = cm::DataConfig::defaults();
-  int unl = -1, lab = -1, exp = -1, loco = -1, threads = 0;
+  int unl = -1, lab = -1, exp = -1, loco = -1, threads = 0, frames = 0;
   bool force = false, do_speed = false;
   try {
     for (int i = 1; i < argc; ++i) {
@@ -103,6 +105,7 @@ int main(int argc, char** argv) {
       else if (a == "--expert") exp = to_int(a, next());
       else if (a == "--loco-steps") loco = to_int(a, next());
       else if (a == "--threads") threads = to_int(a, next());
+      else if (a == "--frames") frames = to_int(a, next());
       else if (a == "--force") force = true;
       else if (a == "--speed") do_speed = true;
       else if (a == "--list") {
@@ -118,6 +121,7 @@ int main(int argc, char** argv) {
       cfg.hopper_ars.horizon = loco;
       cfg.halfcheetah_ars.horizon = loco;
     }
+    if (frames > 0) cfg.frames = cm::FrameSize{frames, frames};
     cfg.threads = threads;
     cfg.hopper_ars.threads = threads;
     cfg.halfcheetah_ars.threads = threads;

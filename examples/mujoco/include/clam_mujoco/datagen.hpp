@@ -5,6 +5,8 @@
 //
 //   <root>/<task>/meta.txt                   key = value: config hash, dims, reference scores
 //   <root>/<task>/{unlabeled,labeled,expert}/{observations,episode_lengths,actions,rewards}.npy
+//   <root>/<task>/{unlabeled,labeled,expert}/frames.npy   only with DataConfig::frames: uint8
+//                                            (N, H, W, 3), row t = observation t seen by the camera
 //   <root>/<task>/ars.txt                    locomotion only: the cached ARS training run
 //
 // meta.txt is written last; a missing meta.txt, another version or config hash, or a missing
@@ -25,7 +27,7 @@
 namespace clam::mujoco {
 
 // Version history: 1 first release; 2 random numbers from clam::Rng (other streams than
-// clam_mujoco's former generator, so every data set changed).
+// clam_mujoco's former generator, so every data set changed), optional frames.npy.
 inline constexpr int kDataFormatVersion = 2;
 inline constexpr const char* kRegimes[] = {"unlabeled", "labeled", "expert"};
 
@@ -48,6 +50,10 @@ struct DataConfig {
   ArsConfig halfcheetah_ars = default_ars("halfcheetah");
   std::uint64_t seed = 20250101;
   int threads = 0;  ///< 0 = all cores; never changes the data
+  /// Also write frames.npy beside the states: every observation rendered from the task's camera
+  /// (docs/experiments.md, Rendering), uint8 RGB of this size. Unset (the default at both
+  /// scales): states only, so the state experiment does not pay for rendering.
+  std::optional<FrameSize> frames;
 
   /// Small scale (same as DataConfig{}): all six tasks in about 2-3 minutes on 2 cores.
   static DataConfig defaults() { return DataConfig{}; }
@@ -87,6 +93,7 @@ struct TaskData {
   std::map<std::string, RegimeSummary> regimes;       ///< unlabeled / labeled / expert
   std::string expert_description;
   std::string config_hash;
+  std::optional<FrameSize> frames;  ///< size of each regime's frames.npy; unset: states only
   double generation_seconds = 0.0;
   bool regenerated = false;
 };

@@ -19,6 +19,15 @@ struct StepResult {
   bool done() const noexcept { return terminated || truncated; }
 };
 
+/// Size of a rendered RGB frame (uint8, height x width x 3).
+struct FrameSize {
+  int width = 64, height = 64;
+  std::size_t bytes() const noexcept {
+    return static_cast<std::size_t>(width) * static_cast<std::size_t>(height) * 3;
+  }
+  bool operator==(const FrameSize&) const = default;
+};
+
 /// How a task is scored in evaluation.
 enum class Scoring { normalized_return, success_rate };
 
@@ -46,9 +55,17 @@ class Env {
   /// Steps taken since the last reset.
   virtual int elapsed_steps() const = 0;
 
-  /// Render the current state: width * height * 3 bytes, RGB, top row first.
-  /// Throws std::runtime_error when rendering is unavailable (e.g. no EGL), naming the reason.
-  virtual std::vector<std::uint8_t> render(int width, int height) = 0;
+  /// Render the current state from the task's camera into `out`: width * height * 3 bytes,
+  /// RGB, top row first (uint8 HWC, the layout of frames.npy). Throws std::runtime_error when
+  /// rendering is unavailable (e.g. no EGL), naming the reason.
+  virtual void render(int width, int height, std::span<std::uint8_t> out) = 0;
+  /// The same into a fresh vector (allocates; not for inner loops).
+  std::vector<std::uint8_t> render(int width, int height) {
+    std::vector<std::uint8_t> rgb(static_cast<std::size_t>(width < 0 ? 0 : width) *
+                                  static_cast<std::size_t>(height < 0 ? 0 : height) * 3);
+    render(width, height, rgb);
+    return rgb;
+  }
 
   /// Convenience: the observation as a fresh vector (allocates; not for inner loops).
   std::vector<float> observe() const {

@@ -1,5 +1,6 @@
 #pragma once
-// Policy evaluation: n rollouts, one env (and one policy instance) per worker thread.
+// Policy evaluation: n rollouts, one env (and one policy instance) per worker thread; state
+// policies, or image policies that also get the task camera's frame each step.
 // Rollout i always uses env seed mix_seed(seed, 2i) and policy seed mix_seed(seed, 2i+1), so
 // the result is the same for any thread count.
 #include <cstdint>
@@ -46,6 +47,12 @@ EvalResult evaluate(const EnvFactory& make_env, const PolicyFactory& make_policy
 EvalResult evaluate(const EnvFactory& make_env, const PolicyFn& policy, int n_rollouts,
                     std::uint64_t seed, int threads = 0);
 
+/// Evaluate an image policy: every step the env renders the current state from the task's
+/// camera at `frames` (as in frames.npy) and the policy gets that frame with the state. Same
+/// seeds as the state-only evaluate(), so a policy that ignores the frame scores the same.
+EvalResult evaluate(const EnvFactory& make_env, const ImagePolicyFactory& make_policy, FrameSize frames,
+                    int n_rollouts, std::uint64_t seed, int threads = 0);
+
 /// Run one episode; returns {return, success, length}. Used by evaluate() and the data generator.
 struct EpisodeStats {
   double ret = 0.0;
@@ -55,5 +62,8 @@ struct EpisodeStats {
 EpisodeStats run_episode(Env& env, Policy& policy, std::uint64_t env_seed, std::uint64_t policy_seed,
                          std::vector<float>* observations = nullptr,
                          std::vector<float>* actions = nullptr, std::vector<float>* rewards = nullptr);
+/// One episode of an image policy, rendering `frames` every step.
+EpisodeStats run_episode(Env& env, ImagePolicy& policy, FrameSize frames, std::uint64_t env_seed,
+                         std::uint64_t policy_seed);
 
 }  // namespace clam::mujoco

@@ -44,7 +44,16 @@ class MjEnv : public Env {
   int act_dim() const override { return static_cast<int>(low_.size()); }
   int max_episode_steps() const override { return max_steps_; }
   int elapsed_steps() const override { return steps_; }
-  std::vector<std::uint8_t> render(int width, int height) override;
+  using Env::render;
+  void render(int width, int height, std::span<std::uint8_t> out) override;
+  /// The geom seen at each pixel of the task camera's view (-1: none), top row first; for
+  /// checking that a camera shows what a policy needs.
+  std::vector<int> render_geom_ids(int width, int height);
+  /// The camera render() uses: the task's own (see docs/experiments.md, Rendering), or another
+  /// camera of the model (e.g. "front" for pictures). Throws std::invalid_argument naming the
+  /// model if it has no such camera.
+  void set_camera(const std::string& name);
+  const std::string& camera() const noexcept { return camera_; }
 
   /// Override the time limit (episode length), e.g. shorter episodes at the default scale.
   void set_max_episode_steps(int steps);
@@ -89,7 +98,7 @@ class MjEnv : public Env {
   int steps_ = 0;
   bool ended_ = false;
   std::vector<float> low_, high_;
-  std::string camera_;  ///< camera used by render() ("" = free camera)
+  std::string camera_;  ///< camera used by render() ("" = MuJoCo's free camera)
 
  private:
   std::unique_ptr<Renderer> renderer_;

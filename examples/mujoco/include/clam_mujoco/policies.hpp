@@ -33,6 +33,20 @@ class Policy {
 };
 using PolicyFactory = std::function<std::unique_ptr<Policy>()>;
 
+/// A policy that sees the task camera's picture as well as the state, every step (image-based
+/// methods; evaluate() renders in the closed loop). reset() starts an episode; act() must not
+/// allocate. One instance per thread.
+class ImagePolicy {
+ public:
+  virtual ~ImagePolicy() = default;
+  virtual void reset(std::uint64_t seed) = 0;
+  /// `frame`: the current state from the task's camera, FrameSize::bytes() bytes of RGB, uint8,
+  /// height x width x 3, top row first (one row of frames.npy); valid during the call only.
+  virtual void act(std::span<const float> state, std::span<const std::uint8_t> frame,
+                   std::span<float> action) = 0;
+};
+using ImagePolicyFactory = std::function<std::unique_ptr<ImagePolicy>()>;
+
 class RandomPolicy final : public Policy {
  public:
   RandomPolicy(std::span<const float> low, std::span<const float> high);

@@ -7,6 +7,7 @@
 // use fast settings: no multisampling, no shadows, no reflections (~20x faster on llvmpipe).
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -26,9 +27,17 @@ class Renderer {
   Renderer& operator=(const Renderer&) = delete;
 
   /// Render `data` (which must belong to a model with the same structure as the one given at
-  /// construction) from the named camera ("" or unknown-free = default free camera).
-  /// Returns width*height*3 RGB bytes, top row first.
+  /// construction) from the named camera ("" = MuJoCo's default free camera; an unknown name
+  /// throws std::invalid_argument) into `out`: width*height*3 bytes, RGB, top row first (HWC).
+  /// Allocates nothing once the first frame of the largest size has been drawn.
+  void render(const mjData& data, int width, int height, const std::string& camera,
+              std::span<std::uint8_t> out);
+  /// The same into a fresh vector.
   std::vector<std::uint8_t> render(const mjData& data, int width, int height,
+                                   const std::string& camera);
+  /// Which geom is seen at each pixel (-1: none, e.g. the sky), top row first: MuJoCo's
+  /// segmentation rendering, for checking what a camera shows.
+  std::vector<int> render_geom_ids(const mjData& data, int width, int height,
                                    const std::string& camera);
 
  private:
