@@ -92,7 +92,7 @@ std::string_view halfcheetah_mjcf() {
     <geom name="floor" type="plane" size="400 400 400" conaffinity="1" condim="3" material="grid"
           rgba="0.8 0.9 0.8 1"/>
     <body name="torso" pos="0 0 0.7">
-      <camera name="track" mode="trackcom" pos="0 -2.2 0.25" xyaxes="1 0 0 0 0.208 0.978"/>
+      <camera name="track" mode="trackcom" pos="0 -2.6 0.3" xyaxes="1 0 0 0 0.208 0.978"/>
       <joint name="rootx" type="slide" axis="1 0 0" limited="false" armature="0" damping="0"
              stiffness="0"/>
       <joint name="rootz" type="slide" axis="0 0 1" limited="false" armature="0" damping="0"

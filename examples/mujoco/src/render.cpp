@@ -1,6 +1,7 @@
 #include "clam_mujoco/render.hpp"
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 #include <mutex>
 #include <stdexcept>
@@ -47,6 +48,11 @@ Display& display() {
   static Display d;
   static std::once_flag once;
   std::call_once(once, [] {
+    // The experiment renders with one env per core (data generation, evaluation), so llvmpipe's
+    // own rasterizer threads only contend with them: measured at 64x64, 1.0-2.0k frames per
+    // CPU-second rendering in the calling thread against 0.7-1.1k with them. A value the user
+    // set is kept (LP_NUM_THREADS=2 brings them back, e.g. for large pictures).
+    setenv("LP_NUM_THREADS", "0", /*overwrite=*/0);
     const char* client_ext = eglQueryString(EGL_NO_DISPLAY, EGL_EXTENSIONS);
     if (client_ext == nullptr || std::strstr(client_ext, "EGL_MESA_platform_surfaceless") == nullptr) {
       d.error = "EGL client extension EGL_MESA_platform_surfaceless is missing (install "

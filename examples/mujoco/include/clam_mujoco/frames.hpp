@@ -7,7 +7,8 @@
 // Rendering is the expensive part (hundreds of frames per second per core against tens of
 // thousands of physics steps), so episodes are rendered in parallel, one env and one EGL
 // context per thread, and written in order as they complete; at most a few episodes per
-// thread are held in memory, so paper-scale sets (a million frames, 12 GB) stream to disk.
+// thread are held in memory, so paper-scale sets (the cheetah's: 1.07M frames, 13 GB) stream to
+// disk.
 // The file is the same for any thread count.
 #include <cstdint>
 #include <filesystem>

@@ -5,6 +5,8 @@
 // One Renderer owns one EGL context; contexts are made current on the calling thread at each
 // render, so use one Renderer per thread (each Env owns its own). Small frames (<= 128 px)
 // use fast settings: no multisampling, no shadows, no reflections (~20x faster on llvmpipe).
+// Unless LP_NUM_THREADS is set, llvmpipe rasterizes in the calling thread (the first use sets
+// LP_NUM_THREADS=0): the callers render one env per core themselves.
 #include <cstdint>
 #include <memory>
 #include <span>
