@@ -108,34 +108,6 @@ TEST_CASE("gradients: FeedForward and Transformer encoder layers") {
   check<E>("EncoderLayer causal", {8, 2, 12, 0.0, FfnActivation::gelu, false, true}, random_input(8, 8, 34), seq);
 }
 
-namespace {
-// Two-input modules: probes over x, memory and parameters through the generic checker.
-template <class Fwd, class Bwd>
-GradCheckResult check_two_inputs(ParameterSet<double>& params, M& x, M& mem, Fwd&& fwd, Bwd&& bwd) {
-  M y, gy, dx, dmem;
-  fwd(y);
-  Rng r(99);
-  gy.resize(y.rows(), y.cols());
-  fill_uniform(gy, r, -1, 1);
-  auto loss = [&]() {
-    fwd(y);
-    return (y.array() * gy.array()).sum();
-  };
-  loss();
-  params.zero_grad();
-  dmem.resize(0, 0);
-  bwd(y, gy, dx, dmem);
-  const std::vector<double> g(params.grads(), params.grads() + params.buffer_size());
-  const M dx1 = dx, dm1 = dmem;
-  GradCheckResult res;
-  res.input_error = check_probes({{"x", x.data(), dx1.data(), x.size()}, {"memory", mem.data(), dm1.data(), mem.size()}}, loss,
-                                 1e-6, 64, &res.worst);
-  std::vector<GradProbe> probes;
-  for (const auto& e : params.entries()) probes.push_back({e.name, params.values() + e.offset, g.data() + e.offset, e.size()});
-  res.param_error = check_probes(probes, loss, 1e-6, 64, &res.worst);
-  return res;
-}
-}  // namespace
 
 TEST_CASE("gradients: cross-attention and Transformer decoder layers") {
   {

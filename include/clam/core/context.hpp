@@ -17,6 +17,16 @@ struct Context {
   const PaddingMask* key_padding = nullptr;    // (seq_len, batch) for self-attention, optional
   const PaddingMask* memory_padding = nullptr; // (memory_seq_len, batch) for cross-attention, optional
 
+  // The same mode and dropout generator with another token layout and no padding masks: what the
+  // inner layers of a composite see when it regroups its tokens (space-time attention, ACT head).
+  Context with_layout(Index seq, Index memory_seq = 1) const {
+    Context c;
+    c.training = training;
+    c.rng = rng;
+    c.seq_len = seq;
+    c.memory_seq_len = memory_seq;
+    return c;
+  }
   static Context eval(Index seq_len = 1) {
     Context c;
     c.seq_len = seq_len;

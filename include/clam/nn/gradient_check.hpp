@@ -118,4 +118,45 @@ GradCheckResult check_layer(Network<L>& net, Mat<double> x, const GradCheckOptio
   return res;
 }
 
+// Two-input modules (cross-attention, decoder layers and blocks): probes over x, the memory and
+// the parameters. fwd(y) runs the forward pass from the current x, memory and parameters;
+// bwd(y, gy, dx, dmem) the backward pass, WRITING dx and ADDING into dmem (given empty). The
+// accumulation check runs bwd twice without zeroing.
+template <class Fwd, class Bwd>
+GradCheckResult check_two_inputs(ParameterSet<double>& params, Mat<double>& x, Mat<double>& mem, Fwd&& fwd, Bwd&& bwd, double step = 1e-6,
+                                 Index max_checks = 64, std::uint64_t seed = 99) {
+  Mat<double> y, gy, dx, dmem;
+  fwd(y);
+  Rng r(seed);
+  gy.resize(y.rows(), y.cols());
+  fill_uniform(gy, r, -1, 1);
+  auto loss = [&]() {
+    fwd(y);
+    return (y.array() * gy.array()).sum();
+  };
+  loss();
+  params.zero_grad();
+  dmem.resize(0, 0);
+  bwd(y, gy, dx, dmem);
+  const std::vector<double> g(params.grads(), params.grads() + params.buffer_size());
+  const Mat<double> dx1 = dx, dm1 = dmem;
+  GradCheckResult res;
+  std::string worst_in, worst_p;
+  res.input_error = check_probes({{"x", x.data(), dx1.data(), x.size()}, {"memory", mem.data(), dm1.data(), mem.size()}}, loss, step,
+                                 max_checks, &worst_in);
+  std::vector<GradProbe> probes;
+  for (const auto& e : params.entries()) probes.push_back({e.name, params.values() + e.offset, g.data() + e.offset, e.size()});
+  res.param_error = check_probes(probes, loss, step, max_checks, &worst_p);
+  res.worst = res.input_error >= res.param_error ? worst_in : worst_p;
+  loss();
+  params.zero_grad();
+  for (int k = 0; k < 2; ++k) {
+    dmem.resize(0, 0);
+    bwd(y, gy, dx, dmem);
+  }
+  for (std::size_t i = 0; i < g.size(); ++i)
+    res.accumulate_error = std::max(res.accumulate_error, std::abs(params.grads()[i] - 2 * g[i]) / std::max(1.0, std::abs(g[i])));
+  return res;
+}
+
 }  // namespace clam

@@ -1,0 +1,211 @@
+#pragma once
+// 2-D convolution (PyTorch nn.Conv2d semantics: square kernel, stride, zero padding, no dilation
+// or groups) on channel-fastest (NHWC) images.
+//
+// Layout (see docs/architecture.md, "Image tensors"):
+//   input  (H*W*Cin, B): column b is image b, row (y*W + x)*Cin + c, i.e. the bytes of a row-major
+//          (B, H, W, Cin) array such as a uint8 (N, H, W, C) frame array after conversion;
+//   output (Ho*Wo*Cout, B), the same layout. Its storage IS the token matrix (Cout, B*Ho*Wo) with
+//          column b*Ho*Wo + (y*Wo + x): a feature map flattens to a token sequence for free.
+//   weight (Cout, k*k*Cin), column (ky*k + kx)*Cin + c. PyTorch's weight is (Cout, Cin, k, k):
+//          ours(o, (ky*k + kx)*Cin + c) = torch[o][c][ky][kx] (from_torch_weight does the copy).
+// Computation: im2col + one matrix product per chunk of images. For each output pixel and kernel
+// row the k*Cin input values are contiguous in NHWC, so im2col copies runs (zeros where the
+// kernel hangs over the border). Chunks of about kChunkColumns output pixels keep the column
+// matrix cache-sized; backward rebuilds a chunk's columns instead of keeping all of them. A 1x1
+// convolution with stride 1 and no padding is a plain product on the input (no copy).
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "../core/error.hpp"
+#include "../core/layer.hpp"
+
+namespace clam {
+
+template <class T = float>
+class Conv2d {
+ public:
+  using Scalar = T;
+  struct Config {
+    Index height = 0, width = 0, in_channels = 0, out_channels = 0;
+    Index kernel = 3, stride = 1, padding = 0;
+    bool bias = true;
+  };
+  struct Cache {
+    Mat<T> cols, dcols;  // one chunk of im2col columns (k*k*Cin, chunk pixels) and its gradient
+  };
+  static constexpr Index kChunkColumns = 4096;
+
+  explicit Conv2d(const Config& c)
+      : cfg_(checked(c)), weight_(c.out_channels, c.kernel * c.kernel * c.in_channels), bias_(c.out_channels, c.bias ? 1 : 0) {}
+
+  Index in_features() const { return cfg_.height * cfg_.width * cfg_.in_channels; }
+  Index out_features() const { return out_height() * out_width() * cfg_.out_channels; }
+  Index out_height() const { return (cfg_.height + 2 * cfg_.padding - cfg_.kernel) / cfg_.stride + 1; }
+  Index out_width() const { return (cfg_.width + 2 * cfg_.padding - cfg_.kernel) / cfg_.stride + 1; }
+  Index patch_rows() const { return cfg_.kernel * cfg_.kernel * cfg_.in_channels; }  // K of the product
+  const Config& config() const { return cfg_; }
+
+  template <class V>
+  void visit_params(V&& v) {
+    v("weight", weight_);
+    if (cfg_.bias) v("bias", bias_);
+  }
+  // PyTorch's default: kaiming_uniform(a = sqrt 5), i.e. U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for the
+  // weight and the bias, fan_in = Cin * k * k.
+  void init(Rng& rng) {
+    const double bound = 1.0 / std::sqrt(static_cast<double>(patch_rows()));
+    fill_uniform(weight_.value(), rng, -bound, bound);
+    if (cfg_.bias) fill_uniform(bias_.value(), rng, -bound, bound);
+  }
+
+  void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context&) const {
+    check(x);
+    const Index B = x.cols(), npix = out_height() * out_width(), cout = cfg_.out_channels;
+    ensure_shape(y, out_features(), B);
+    if (pointwise()) {
+      MatMap<T> ym(y.data(), cout, B * npix);
+      apply(ConstMatMap<T>(x.data(), cfg_.in_channels, B * npix), ym);
+      return;
+    }
+    for_each_chunk(B, [&](Index b0, Index nb) {
+      im2col(x, b0, nb, c.cols);
+      MatMap<T> ym(y.data() + b0 * npix * cout, cout, nb * npix);
+      apply(c.cols, ym);
+    });
+  }
+
+  void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context&) {
+    const Index B = x.cols(), npix = out_height() * out_width(), cout = cfg_.out_channels;
+    if (dy.rows() != out_features() || dy.cols() != B)
+      throw ShapeError("Conv2d: output gradient is " + detail::shape_str(dy.rows(), dy.cols()) + ", expected " +
+                       detail::shape_str(out_features(), B));
+    if (dx) ensure_shape(*dx, in_features(), B);
+    if (pointwise()) {
+      const ConstMatMap<T> g(dy.data(), cout, B * npix), xm(x.data(), cfg_.in_channels, B * npix);
+      weight_.grad().noalias() += g * xm.transpose();
+      if (cfg_.bias) bias_.grad().col(0) += g.rowwise().sum();
+      if (dx) MatMap<T>(dx->data(), cfg_.in_channels, B * npix).noalias() = weight_.value().transpose() * g;
+      return;
+    }
+    for_each_chunk(B, [&](Index b0, Index nb) {
+      const ConstMatMap<T> g(dy.data() + b0 * npix * cout, cout, nb * npix);
+      im2col(x, b0, nb, c.cols);
+      weight_.grad().noalias() += g * c.cols.transpose();
+      if (cfg_.bias) bias_.grad().col(0) += g.rowwise().sum();
+      if (!dx) return;
+      ensure_shape(c.dcols, patch_rows(), nb * npix);
+      c.dcols.noalias() = weight_.value().transpose() * g;
+      col2im(c.dcols, b0, nb, *dx);
+    });
+  }
+
+  Param<T>& weight() { return weight_; }
+  Param<T>& bias() { return bias_; }
+  const Param<T>& weight() const { return weight_; }
+  const Param<T>& bias() const { return bias_; }
+
+  // Copies a PyTorch weight, row-major (Cout, Cin, k, k), into `dst` (Cout, k*k*Cin) (our layout).
+  template <class Src, class Dst>
+  static void from_torch_weight(const Src* oihw, Index cout, Index cin, Index k, Dst& dst) {
+    for (Index o = 0; o < cout; ++o)
+      for (Index ci = 0; ci < cin; ++ci)
+        for (Index ky = 0; ky < k; ++ky)
+          for (Index kx = 0; kx < k; ++kx) dst(o, (ky * k + kx) * cin + ci) = static_cast<T>(oihw[((o * cin + ci) * k + ky) * k + kx]);
+  }
+
+ private:
+  static const Config& checked(const Config& c) {
+    auto need = [](bool ok, const std::string& m) { require(ok, "Conv2d: " + m); };
+    need(c.height > 0 && c.width > 0, "height and width must be positive (got " + std::to_string(c.height) + "x" + std::to_string(c.width) + ")");
+    need(c.in_channels > 0 && c.out_channels > 0, "in_channels and out_channels must be positive (got " + std::to_string(c.in_channels) +
+                                                      ", " + std::to_string(c.out_channels) + ")");
+    need(c.kernel > 0 && c.stride > 0 && c.padding >= 0, "kernel and stride must be positive and padding >= 0 (got kernel " +
+                                                             std::to_string(c.kernel) + ", stride " + std::to_string(c.stride) +
+                                                             ", padding " + std::to_string(c.padding) + ")");
+    need(c.padding < c.kernel, "padding " + std::to_string(c.padding) + " must be smaller than the kernel " + std::to_string(c.kernel));
+    need(c.height + 2 * c.padding >= c.kernel && c.width + 2 * c.padding >= c.kernel,
+         "kernel " + std::to_string(c.kernel) + " is larger than the padded image " + std::to_string(c.height + 2 * c.padding) + "x" +
+             std::to_string(c.width + 2 * c.padding));
+    return c;
+  }
+  void check(const Mat<T>& x) const {
+    if (x.rows() != in_features())
+      throw ShapeError("Conv2d: input has " + std::to_string(x.rows()) + " rows, expected H*W*Cin = " + std::to_string(cfg_.height) + "*" +
+                       std::to_string(cfg_.width) + "*" + std::to_string(cfg_.in_channels) + " = " + std::to_string(in_features()));
+  }
+  bool pointwise() const { return cfg_.kernel == 1 && cfg_.stride == 1 && cfg_.padding == 0; }
+
+  // y = W cols + b, with y starting as the broadcast bias (saves a pass, as Linear does).
+  template <class X, class Y>
+  void apply(const X& cols, Y& y) const {
+    if (cfg_.bias) {
+      y.colwise() = bias_.value().col(0);
+      y.noalias() += weight_.value() * cols;
+    } else {
+      y.noalias() = weight_.value() * cols;
+    }
+  }
+
+  template <class F>
+  void for_each_chunk(Index B, F&& f) const {
+    const Index npix = out_height() * out_width();
+    const Index per = std::max<Index>(1, kChunkColumns / npix);
+    for (Index b0 = 0; b0 < B; b0 += per) f(b0, std::min(per, B - b0));
+  }
+
+  // f(offset in image b's column, offset in the column matrix, run length) for every kernel row
+  // that overlaps the image; g(offset in the column matrix, length) for the values that fall on
+  // padding (zero in im2col, ignored in col2im).
+  template <class F, class G>
+  void for_each_run(Index nb, F&& f, G&& g) const {
+    const Index k = cfg_.kernel, s = cfg_.stride, p = cfg_.padding, H = cfg_.height, W = cfg_.width, C = cfg_.in_channels;
+    const Index Ho = out_height(), Wo = out_width(), K = patch_rows();
+    for (Index b = 0; b < nb; ++b)
+      for (Index oy = 0; oy < Ho; ++oy)
+        for (Index ox = 0; ox < Wo; ++ox) {
+          const Index col = ((b * Ho + oy) * Wo + ox) * K;
+          const Index ix0 = ox * s - p;
+          const Index kx_lo = std::max<Index>(0, -ix0), kx_hi = std::min<Index>(k, W - ix0);
+          for (Index ky = 0; ky < k; ++ky) {
+            const Index iy = oy * s - p + ky, row = col + ky * k * C;
+            if (iy < 0 || iy >= H) {
+              g(row, k * C);
+              continue;
+            }
+            if (kx_lo > 0) g(row, kx_lo * C);
+            f(b, (iy * W + ix0 + kx_lo) * C, row + kx_lo * C, (kx_hi - kx_lo) * C);
+            if (kx_hi < k) g(row + kx_hi * C, (k - kx_hi) * C);
+          }
+        }
+  }
+  void im2col(const Mat<T>& x, Index b0, Index nb, Mat<T>& cols) const {
+    ensure_shape(cols, patch_rows(), nb * out_height() * out_width());
+    T* dst = cols.data();
+    const T* src = x.data() + b0 * x.rows();
+    const Index n = x.rows();
+    for_each_run(
+        nb, [&](Index b, Index pix, Index at, Index len) { std::copy_n(src + b * n + pix, len, dst + at); },
+        [&](Index at, Index len) { std::fill_n(dst + at, len, T(0)); });
+  }
+  void col2im(const Mat<T>& dcols, Index b0, Index nb, Mat<T>& dx) const {
+    const Index n = dx.rows();
+    T* dst = dx.data() + b0 * n;
+    std::fill_n(dst, nb * n, T(0));
+    const T* src = dcols.data();
+    for_each_run(
+        nb,
+        [&](Index b, Index pix, Index at, Index len) {
+          T* d = dst + b * n + pix;
+          const T* s = src + at;
+          for (Index i = 0; i < len; ++i) d[i] += s[i];
+        },
+        [](Index, Index) {});
+  }
+
+  Config cfg_;
+  Param<T> weight_, bias_;
+};
+
+}  // namespace clam
