@@ -1,3 +1,4 @@
 clam_add_test(test_nn_gradients gradient_checks.cpp)
 clam_add_test(test_nn_torch_reference torch_reference.cpp)
 clam_add_test(test_nn_image_gradients image_gradient_checks.cpp)
+clam_add_test(test_nn_image_torch_reference image_torch_reference.cpp)

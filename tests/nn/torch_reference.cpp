@@ -13,18 +13,11 @@
 // gives NaN. No fixture has such a query (causal query 0 sees key 0; every padded sequence keeps
 // at least one key), so every position is well defined and compared; our behaviour for the fully
 // masked case is checked separately at the end.
-#include <clam/clam.hpp>
-#include <doctest/doctest.h>
-#include <xtensor/xarray.hpp>
-#include <xtensor/xnpy.hpp>
+#include "support/torch_fixtures.hpp"
 
-#include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <filesystem>
-#include <fstream>
 #include <set>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -33,102 +26,14 @@ using M = Mat<double>;
 
 namespace {
 constexpr double kTol = 1e-10;
+torchfx::Fixtures g_fx("torch");
+const std::set<std::string> kNotParams{"x", "memory", "y", "gy", "attn", "attn_mask", "key_padding_mask", "tgt_mask"};
 
-std::string fixture_path(const std::string& c, const std::string& tensor) {
-  return std::string(CLAM_TEST_DATA_DIR) + "/torch/" + c + "." + tensor + ".npy";
-}
-xt::xarray<double> load(const std::string& c, const std::string& tensor) {
-  const std::string p = fixture_path(c, tensor);
-  INFO("fixture " << p);
-  REQUIRE(std::filesystem::exists(p));
-  return xt::load_npy<double>(p);
-}
-// A row-major (..., features) array as our column-major (features, columns) matrix: same bytes.
-M load_cols(const std::string& c, const std::string& tensor, Index features) {
-  const auto a = load(c, tensor);
-  REQUIRE(a.dimension() >= 1);
-  REQUIRE(static_cast<Index>(a.shape().back()) == features);
-  const Index cols = static_cast<Index>(a.size()) / features;
-  return Eigen::Map<const M>(a.data(), features, cols);
-}
-
-// Largest |ours - ref| relative to max(1, max |ref|).
-double rel_error(const double* ours, const double* ref, Index n) {
-  double diff = 0, scale = 1;
-  for (Index i = 0; i < n; ++i) {
-    diff = std::max(diff, std::abs(ours[i] - ref[i]));
-    scale = std::max(scale, std::abs(ref[i]));
-  }
-  return diff / scale;
-}
-double g_worst = 0;
-void expect_close(const std::string& what, const M& ours, const M& ref) {
-  INFO(what << ": ours " << ours.rows() << "x" << ours.cols() << ", reference " << ref.rows() << "x" << ref.cols());
-  REQUIRE(ours.rows() == ref.rows());
-  REQUIRE(ours.cols() == ref.cols());
-  REQUIRE(ours.allFinite());
-  const double e = rel_error(ours.data(), ref.data(), ours.size());
-  std::printf("torch %-44s rel err %.2e\n", what.c_str(), e);
-  g_worst = std::max(g_worst, e);
-  CHECK(e < kTol);
-}
-
-// The parameter names the fixture holds for a case (from manifest.txt), minus inputs and outputs.
-std::set<std::string> fixture_param_names(const std::string& c) {
-  static const std::set<std::string> not_params{"x", "memory", "y", "gy", "attn", "attn_mask", "key_padding_mask", "tgt_mask"};
-  std::ifstream f(std::string(CLAM_TEST_DATA_DIR) + "/torch/manifest.txt");
-  REQUIRE(f.good());
-  std::set<std::string> names;
-  std::string line;
-  const std::string prefix = c + ".";
-  while (std::getline(f, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    const std::string file = line.substr(0, line.find(' '));
-    if (file.rfind(prefix, 0) != 0) continue;
-    std::string t = file.substr(prefix.size(), file.size() - prefix.size() - 4);  // strip ".npy"
-    if (t.rfind("grad_", 0) == 0 || not_params.count(t)) continue;
-    names.insert(t);
-  }
-  return names;
-}
-
-// Copies the fixture's state_dict into our parameter set, by name. 2-D tensors are PyTorch (out, in)
-// row-major and are transposed into our column-major (out, in); 1-D tensors are our (n, 1) columns.
-void load_state(const std::string& c, ParameterSet<double>& params) {
-  std::set<std::string> ours;
-  for (const auto& e : params.entries()) ours.insert(e.name);
-  CHECK(ours == fixture_param_names(c));
-  for (const auto& e : params.entries()) {
-    const auto a = load(c, e.name);
-    Eigen::Map<M> dst(params.values() + e.offset, e.rows, e.cols);
-    INFO(c << "." << e.name);
-    if (a.dimension() == 2) {
-      REQUIRE(static_cast<Index>(a.shape()[0]) == e.rows);
-      REQUIRE(static_cast<Index>(a.shape()[1]) == e.cols);
-      for (Index i = 0; i < e.rows; ++i)
-        for (Index j = 0; j < e.cols; ++j) dst(i, j) = a(static_cast<std::size_t>(i), static_cast<std::size_t>(j));
-    } else {
-      REQUIRE(a.dimension() == 1);
-      REQUIRE(static_cast<Index>(a.size()) == e.rows);
-      REQUIRE(e.cols == 1);
-      for (Index i = 0; i < e.rows; ++i) dst(i, 0) = a(static_cast<std::size_t>(i));
-    }
-  }
-}
-void expect_param_grads(const std::string& c, const ParameterSet<double>& params) {
-  for (const auto& e : params.entries()) {
-    const auto a = load(c, "grad_" + e.name);
-    M ref(e.rows, e.cols);
-    if (a.dimension() == 2) {
-      for (Index i = 0; i < e.rows; ++i)
-        for (Index j = 0; j < e.cols; ++j) ref(i, j) = a(static_cast<std::size_t>(i), static_cast<std::size_t>(j));
-    } else {
-      REQUIRE(static_cast<Index>(a.size()) == e.rows);
-      for (Index i = 0; i < e.rows; ++i) ref(i, 0) = a(static_cast<std::size_t>(i));
-    }
-    expect_close(c + " d/d " + e.name, Eigen::Map<const M>(params.grads() + e.offset, e.rows, e.cols), ref);
-  }
-}
+xt::xarray<double> load(const std::string& c, const std::string& tensor) { return g_fx.load(c, tensor); }
+M load_cols(const std::string& c, const std::string& tensor, Index features) { return g_fx.load_cols(c, tensor, features); }
+void expect_close(const std::string& what, const M& ours, const M& ref) { g_fx.expect_close(what, ours, ref, kTol); }
+void load_state(const std::string& c, ParameterSet<double>& params) { g_fx.load_state(c, params, kNotParams); }
+void expect_param_grads(const std::string& c, const ParameterSet<double>& params) { g_fx.expect_param_grads(c, params, kTol); }
 
 // A one-input module: load parameters, forward, compare y; backward with the fixture's gy,
 // compare the input gradient and every parameter gradient.
@@ -309,6 +214,6 @@ TEST_CASE("fully masked queries: clam gives a zero attention row (PyTorch: NaN)"
 }
 
 TEST_CASE("worst relative error against PyTorch") {
-  std::printf("torch reference: worst relative error %.2e (tolerance %.0e)\n", g_worst, kTol);
-  CHECK(g_worst < kTol);
+  std::printf("torch reference: worst relative error %.2e, max abs diff %.2e (tolerance %.0e)\n", g_fx.worst_rel(), g_fx.worst_abs(), kTol);
+  CHECK(g_fx.worst_rel() < kTol);
 }
