@@ -2,3 +2,6 @@ clam_add_test(test_nn_gradients gradient_checks.cpp)
 clam_add_test(test_nn_torch_reference torch_reference.cpp)
 clam_add_test(test_nn_image_gradients image_gradient_checks.cpp)
 clam_add_test(test_nn_image_torch_reference image_torch_reference.cpp)
+clam_add_test(test_nn_image_layers image_layer_tests.cpp)
+# Its own executable: it replaces the global allocation functions (tests/support/noalloc.hpp).
+clam_add_test(test_nn_image_noalloc image_noalloc.cpp)

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "../core/error.hpp"
+#include "../core/gemm.hpp"
 #include "../core/layer.hpp"
 #include "linear.hpp"
 
@@ -99,7 +100,7 @@ class MultiHeadAttention {
       throw ShapeError("MultiHeadAttention: input has " + std::to_string(x.rows()) + " features, expected " + std::to_string(cfg_.dim));
     const Index d = cfg_.dim;
     ensure_shape(out, d, x.cols());
-    out.noalias() = in_w_.value().middleRows(which * d, d) * x;
+    product_into(out, in_w_.value().middleRows(which * d, d), x);  // core/gemm.hpp: no allocation at any size
     out.colwise() += in_b_.value().col(0).segment(which * d, d);
   }
   // dL/dW, dL/db for one third of in_proj; the input gradient is written (accumulate=false) or added.

@@ -19,6 +19,7 @@
 #include <string>
 
 #include "../core/error.hpp"
+#include "../core/gemm.hpp"
 #include "../core/layer.hpp"
 
 namespace clam {
@@ -142,9 +143,9 @@ class Conv2d {
   void apply(const X& cols, Y& y) const {
     if (cfg_.bias) {
       y.colwise() = bias_.value().col(0);
-      y.noalias() += weight_.value() * cols;
+      product_add(y, weight_.value(), cols);
     } else {
-      y.noalias() = weight_.value() * cols;
+      product_into(y, weight_.value(), cols);
     }
   }
 

@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "../core/error.hpp"
+#include "../core/gemm.hpp"
 #include "../core/layer.hpp"
 
 namespace clam {
@@ -41,12 +42,13 @@ class Linear {
   void apply(const X& x, Y& y) const {
     // With a bias, y starts as the broadcast bias and the product accumulates into it: Eigen zeroes
     // the destination of `y = W x` before accumulating, so this saves that pass and the separate
-    // read-modify-write pass of `y += b` (the same with EIGEN_USE_BLAS, where beta is 1).
+    // read-modify-write pass of `y += b` (the same with EIGEN_USE_BLAS, where beta is 1). The
+    // products use core/gemm.hpp so that large ones do not allocate Eigen's packing blocks.
     if (cfg_.bias) {
       y.colwise() = bias_.value().col(0);
-      y.noalias() += weight_.value() * x;
+      product_add(y, weight_.value(), x);
     } else {
-      y.noalias() = weight_.value() * x;
+      product_into(y, weight_.value(), x);
     }
   }
   void forward(const Mat<T>& x, Mat<T>& y, Cache&, const Context&) const {

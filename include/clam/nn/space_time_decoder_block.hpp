@@ -74,8 +74,8 @@ class SpaceTimeDecoderBlock {
   }
 
   void forward(const Mat<T>& x, const Mat<T>& mem, Mat<T>& y, Cache& c, const Context& ctx) const {
+    const Context cctx = cross_context(x, mem, ctx);  // validates x and the memory before any work
     st_.forward(x, c.h1, c.st, ctx);
-    const Context cctx = cross_context(x, mem, ctx);
     r3_.forward(c.h1, c.h2, c.r3, ctx, [&](const Mat<T>& in, Mat<T>& out) { cross_.forward_cross(in, mem, out, c.ca, cctx); });
     r4_.forward(c.h2, y, c.r4, ctx, [&](const Mat<T>& in, Mat<T>& out) { ff_.forward(in, out, c.ff, ctx); });
   }
