@@ -34,6 +34,8 @@
 #include <clam/control/runtime_policy.hpp>
 #include <clam/data/trajectory_dataset.hpp>
 #include <clam/models/mlp_variant.hpp>
+#include <clam/nn/conv2d.hpp>
+#include <clam/nn/space_time_block.hpp>
 #include <clam/train/stage1_trainer.hpp>
 
 #ifdef EIGEN_USE_BLAS
@@ -252,6 +254,19 @@ struct MhaCase : FwdBwdCase<MultiHeadAttention<F>> {
   MhaCase() : FwdBwdCase(MultiHeadAttention<F>::Config{256, 4, false, 0.0}, 256, 8 * L, L) {}
 };
 
+// Conv2d 3x3, stride 1, padding 1, 16 -> 32 channels on 32x32 NHWC images, batch 32 (the entry of
+// an IMPALA encoder's second stage on 64x64 frames).
+struct Conv2dCase : FwdBwdCase<Conv2d<F>> {
+  Conv2dCase() : FwdBwdCase(Conv2d<F>::Config{32, 32, 16, 32, 3, 1, 1}, 32 * 32 * 16, 32) {}
+  static double flops() { return 3 * 2.0 * 32 * 1024 * 32 * 144; }
+};
+// One space-time block (spatial, temporal attention, feed-forward; post-norm, GELU, dropout 0):
+// 16 windows x 3 frames x (16 patches + CLS) tokens.
+template <Index Dim, Index Ff>
+struct SpaceTimeBlockCase : FwdBwdCase<SpaceTimeBlock<F>> {
+  SpaceTimeBlockCase() : FwdBwdCase(SpaceTimeBlock<F>::Config{Dim, 4, Ff, 17, 0.0, FfnActivation::gelu}, Dim, 16 * 3 * 17, 3 * 17) {}
+};
+
 struct EncoderLayerCase {
   static constexpr int div = 1;
   using E = TransformerEncoderLayer<F>;
@@ -426,6 +441,9 @@ int main(int argc, char** argv) {
   reg<LayerNorm256Case>("layernorm_d256_fwd_bwd");
   reg<MhaCase<16>>("mha_fwd_bwd_L16");
   reg<MhaCase<64>>("mha_fwd_bwd_L64");
+  reg<Conv2dCase>("conv2d_fwd_bwd");
+  reg<SpaceTimeBlockCase<128, 512>>("st_block_fwd_bwd_small");
+  reg<SpaceTimeBlockCase<256, 2048>>("st_block_fwd_bwd_paper");
   reg<EncoderLayerCase>("encoder_layer_train_step");
   reg<MlpClamCase>("mlp_clam_train_step");
   reg<LatentPolicyCase>("latent_policy_train_step");

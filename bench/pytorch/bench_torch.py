@@ -227,6 +227,60 @@ def case_mha_fwd_bwd(L):
     return fn
 
 
+def case_conv2d_fwd_bwd():
+    """Conv2d(16, 32, 3, padding=1) on x (32, 16, 32, 32). PyTorch's faster memory format counts:
+    the case runs NCHW and channels_last once each and keeps the faster (see pick_faster)."""
+    def make(channels_last):
+        m = nn.Conv2d(16, 32, 3, padding=1)
+        x = torch.randn(32, 16, 32, 32)
+        if channels_last:
+            m = m.to(memory_format=torch.channels_last)
+            x = x.contiguous(memory_format=torch.channels_last)
+        return case_fwd_bwd(m, x)
+    return pick_faster([make(False), make(True)])
+
+
+def pick_faster(fns, trials=5):
+    """The faster of equivalent implementations, by the best of a few timed calls each."""
+    def best(fn):
+        fn()
+        t = []
+        for _ in range(trials):
+            t0 = time.perf_counter()
+            fn()
+            t.append(time.perf_counter() - t0)
+        return min(t)
+    return min(fns, key=best)
+
+
+class SpaceTimeBlock(nn.Module):
+    """Spatial attention (per frame), temporal attention (per token position), feed-forward; each
+    with skip, dropout and LayerNorm (post-norm), as clam's SpaceTimeBlock. x (B, T, S, D)."""
+
+    def __init__(self, d, heads, ff, dropout=0.0):
+        super().__init__()
+        self.spatial_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.temporal_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.norm1, self.norm2, self.norm3 = nn.LayerNorm(d), nn.LayerNorm(d), nn.LayerNorm(d)
+        self.linear1, self.linear2 = nn.Linear(d, ff), nn.Linear(ff, d)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x):
+        B, T, S, D = x.shape
+        h = x.reshape(B * T, S, D)
+        h = self.norm1(h + self.drop(self.spatial_attn(h, h, h, need_weights=False)[0]))
+        h = h.reshape(B, T, S, D).transpose(1, 2).reshape(B * S, T, D)
+        h = self.norm2(h + self.drop(self.temporal_attn(h, h, h, need_weights=False)[0]))
+        h = h.reshape(B, S, T, D).transpose(1, 2)
+        return self.norm3(h + self.drop(self.linear2(self.drop(F.gelu(self.linear1(h))))))
+
+
+def case_st_block_fwd_bwd(d, ff):
+    m = SpaceTimeBlock(d, 4, ff)
+    m.train()
+    return case_fwd_bwd(m, torch.randn(16, 3, 17, d))
+
+
 def case_encoder_layer_train_step():
     m = nn.TransformerEncoderLayer(256, 4, 2048, dropout=0.1, activation="gelu",
                                    batch_first=True, norm_first=False)
@@ -322,6 +376,9 @@ CASES = {
     "layernorm_d256_fwd_bwd": (lambda: case_fwd_bwd(nn.LayerNorm(256), torch.randn(128 * 16, 256)), 1),
     "mha_fwd_bwd_L16": (lambda: case_mha_fwd_bwd(16), 1),
     "mha_fwd_bwd_L64": (lambda: case_mha_fwd_bwd(64), 1),
+    "conv2d_fwd_bwd": (case_conv2d_fwd_bwd, 1),
+    "st_block_fwd_bwd_small": (lambda: case_st_block_fwd_bwd(128, 512), 1),
+    "st_block_fwd_bwd_paper": (lambda: case_st_block_fwd_bwd(256, 2048), 1),
     "encoder_layer_train_step": (case_encoder_layer_train_step, 1),
     "mlp_clam_train_step": (case_mlp_clam_train_step, 2),
     "latent_policy_train_step": (case_latent_policy_train_step, 1),
