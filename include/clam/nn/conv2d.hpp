@@ -186,9 +186,11 @@ class Conv2d {
     T* dst = cols.data();
     const T* src = x.data() + b0 * x.rows();
     const Index n = x.rows();
+    // Eigen maps rather than std::copy_n: the runs are short (k * Cin values), and an inlined vector
+    // copy beats a memmove call per run.
     for_each_run(
-        nb, [&](Index b, Index pix, Index at, Index len) { std::copy_n(src + b * n + pix, len, dst + at); },
-        [&](Index at, Index len) { std::fill_n(dst + at, len, T(0)); });
+        nb, [&](Index b, Index pix, Index at, Index len) { Eigen::Map<Vec<T>>(dst + at, len) = Eigen::Map<const Vec<T>>(src + b * n + pix, len); },
+        [&](Index at, Index len) { Eigen::Map<Vec<T>>(dst + at, len).setZero(); });
   }
   void col2im(const Mat<T>& dcols, Index b0, Index nb, Mat<T>& dx) const {
     const Index n = dx.rows();
@@ -198,9 +200,7 @@ class Conv2d {
     for_each_run(
         nb,
         [&](Index b, Index pix, Index at, Index len) {
-          T* d = dst + b * n + pix;
-          const T* s = src + at;
-          for (Index i = 0; i < len; ++i) d[i] += s[i];
+          Eigen::Map<Vec<T>>(dst + b * n + pix, len) += Eigen::Map<const Vec<T>>(src + at, len);
         },
         [](Index, Index) {});
   }
