@@ -3,6 +3,7 @@
 // Each check prints a "gradcheck" line, so the test log is the table of errors.
 #include <clam/clam.hpp>
 #include <clam/nn/act_policy_head.hpp>
+#include <clam/nn/cls_tokens.hpp>
 #include <clam/nn/conv2d.hpp>
 #include <clam/nn/conv_residual_block.hpp>
 #include <clam/nn/gradient_check.hpp>
@@ -87,13 +88,14 @@ TEST_CASE("gradients: MaxPool2d, ConvResidualBlock, ImpalaEncoder") {
   check<E>("ImpalaEncoder tokens, proj 6, 2 blocks", tok, random_input(12 * 12 * 3, 2, 15, 0, 1));
 }
 
-TEST_CASE("gradients: PatchUnembedding, SinusoidalPositionalEmbedding, StateTokens") {
+TEST_CASE("gradients: PatchUnembedding, SinusoidalPositionalEmbedding, StateTokens, ClsTokens") {
   check<PatchUnembedding<double>>("PatchUnembedding 8x8x3 / 4, dim 6", {8, 8, 3, 4, 6}, random_input(6, 2 * 4, 20));
   GradCheckOptions seq;
   seq.seq_len = 6;
   check<SinusoidalPositionalEmbedding<double>>("SinusoidalPositionalEmbedding 1-D", {8, 10}, random_input(8, 12, 21), seq);
   check<SinusoidalPositionalEmbedding<double>>("SinusoidalPositionalEmbedding 2-D", {8, 6, 3}, random_input(8, 12, 22), seq);
   check<StateTokens<double>>("StateTokens 5 -> 3 x 4", {5, 3, 4}, random_input(5, 3, 23));
+  check<ClsTokens<double>>("ClsTokens 4 per group + 2", {6, 4, 2}, random_input(6, 3 * 4, 24), {}, true);
 }
 
 TEST_CASE("gradients: space-time attention and blocks") {

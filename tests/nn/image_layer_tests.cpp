@@ -4,6 +4,7 @@
 // PyTorch's initialisation bounds, and named errors for bad configurations and shapes.
 #include <clam/clam.hpp>
 #include <clam/nn/act_policy_head.hpp>
+#include <clam/nn/cls_tokens.hpp>
 #include <clam/nn/conv2d.hpp>
 #include <clam/nn/impala_encoder.hpp>
 #include <clam/nn/max_pool2d.hpp>
@@ -306,4 +307,31 @@ TEST_CASE("space-time layers: named shape errors") {
             .find("one per sample (2) or one per frame (8)") != std::string::npos);
   CHECK(error_of([] { SpaceTimeBlock<double>(SpaceTimeBlock<double>::Config{kD, 3, 16, kS}); }).find("multiple of heads") !=
         std::string::npos);
+}
+
+TEST_CASE("composition: window of frames -> patch tokens + a CLS token per frame -> space-time block") {
+  // The front end of an ST-ViViT IDM: a window column holds T frames of H*W*C pixels one after the
+  // other, which is the (H*W*C, B*T) matrix of frames (column b*T + t), so PatchEmbedding yields
+  // frame-major patch tokens without a copy of the window; ClsTokens appends one token per frame.
+  const Index T = 3, B = 2, D = 8;
+  Network<PatchEmbedding<double>> emb(PatchEmbedding<double>::Config{8, 8, 3, 4, D}, 1);  // 4 patches
+  Network<ClsTokens<double>> cls(ClsTokens<double>::Config{D, 4, 1}, 2);
+  Network<SpaceTimeBlock<double>> block(SpaceTimeBlock<double>::Config{D, 2, 16, 5, 0.0}, 3);
+  const M window = random_input(T * 8 * 8 * 3, B, 30);
+  const M frames = Eigen::Map<const M>(window.data(), 8 * 8 * 3, B * T);
+  M patches, tokens, y;
+  PatchEmbedding<double>::Cache ce;
+  ClsTokens<double>::Cache cc;
+  SpaceTimeBlock<double>::Cache cb;
+  emb.forward(frames, patches, ce, Context::eval());
+  cls.forward(patches, tokens, cc, Context::eval());
+  CHECK(tokens.cols() == B * T * 5);
+  const Eigen::Map<const Vec<double>> cls_token(cls.params().values(), D);
+  for (Index f = 0; f < B * T; ++f) {
+    CHECK(tokens.col(f * 5 + 4) == cls_token);                // the CLS token closes every frame
+    CHECK(tokens.col(f * 5 + 1) == patches.col(f * 4 + 1));  // patches keep their order
+  }
+  block.forward(tokens, y, cb, Context::eval(T * 5));
+  CHECK(y.cols() == B * T * 5);
+  CHECK(error_of([&] { cls.forward(M::Zero(D, 6), tokens, cc, Context::eval()); }).find("multiple of 4 tokens") != std::string::npos);
 }

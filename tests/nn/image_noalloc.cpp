@@ -8,6 +8,7 @@
 #include <clam/clam.hpp>
 #include <clam/core/gemm.hpp>
 #include <clam/nn/act_policy_head.hpp>
+#include <clam/nn/cls_tokens.hpp>
 #include <clam/nn/conv2d.hpp>
 #include <clam/nn/impala_encoder.hpp>
 #include <clam/nn/max_pool2d.hpp>
@@ -116,6 +117,7 @@ TEST_CASE("space-time blocks and PatchUnembedding eval forward allocate nothing 
            for (int i = 0; i < 5; ++i) dec.net().forward(x, mem, y, c, ctx);
          }));
   check_layer<PatchUnembedding<F>>("PatchUnembedding 64x64x3 / 16, dim 128", {64, 64, 3, 16, D}, random_input(D, B * 16, 9));
+  check_layer<ClsTokens<F>>("ClsTokens 16 patches + CLS per frame", {D, 16, 1}, random_input(D, B * T * 16, 12));
 }
 
 TEST_CASE("ACT policy head eval forward allocates nothing: on CNN tokens (image policy) and on state tokens") {
