@@ -6,7 +6,11 @@
 #include <clam/models/mlp_variant.hpp>
 #include <doctest/doctest.h>
 
+#include <cmath>
 #include <filesystem>
+#include <limits>
+
+#include "support/checkpoint_craft.hpp"
 
 using namespace clam;
 using Net = MlpNet<float>;
@@ -90,4 +94,145 @@ TEST_CASE("a corrupted or mismatched policy checkpoint raises CheckpointError") 
   CHECK_THROWS_AS(Latent::load(path), CheckpointError);
   CHECK_THROWS_AS(Latent::load(tmp("clam_no_such_policy.ckpt")), CheckpointError);
   std::filesystem::remove(path);
+}
+
+// ---------------------------------------------------------------- crafted (hostile) checkpoints
+// Files rewritten with tests/support/checkpoint_craft.hpp, checksum recomputed: the loader's own
+// checks must refuse them with CheckpointError naming the file (and the key or tensor), before it
+// builds or allocates anything sized by them.
+
+namespace {
+// Loads `crafted` as a latent policy; it must fail with CheckpointError containing every needle.
+void expect_refused(const clam_test::CraftedCheckpoint& crafted, const std::string& path, std::initializer_list<std::string> needles) {
+  crafted.write(path);
+  try {
+    (void)Latent::load(path);
+    FAIL("loaded");
+  } catch (const CheckpointError& e) {
+    const std::string msg = e.what();
+    for (const auto& n : needles) {
+      INFO("message: " << msg << "  expected to contain: " << n);
+      CHECK(msg.find(n) != std::string::npos);
+    }
+  }
+}
+}  // namespace
+
+TEST_CASE("crafted sizes in the metadata (huge, overflowing, zero, negative, not numbers) raise CheckpointError naming the key") {
+  auto p = make_policy(7);
+  const std::string good = tmp("clam_runtime_policy_craft_good.ckpt"), bad = tmp("clam_runtime_policy_craft.ckpt");
+  p.save(good);
+  const auto base = clam_test::CraftedCheckpoint::read(good);
+  const std::vector<std::string> size_keys = {"policy.config.in", "obs_dim", "act_dim", "latent_dim", "chunk", "policy.config.out",
+                                              "decoder.config.in", "decoder.config.out"};
+  const std::vector<std::string> hostile = {"9223372036854775807", "-9223372036854775808", "18446744073709551616", "4294967296",
+                                            "16777217", "0", "-1", "", "1e3", "12abc", "nan", " 8"};
+  for (const auto& key : size_keys) {
+    REQUIRE(base.has_meta(key));
+    for (const auto& v : hostile) {
+      auto c = base;
+      c.set_meta(key, v);
+      INFO(key << " = '" << v << "'");
+      expect_refused(c, bad, {bad, key});
+    }
+  }
+  for (const std::string key : {"policy.config.hidden", "decoder.config.hidden"})
+    for (const std::string v : {"64,9223372036854775807", "4294967296,4294967296", "16777217", "64,-1", "64,x", "64,,64", ","}) {
+      auto c = base;
+      c.set_meta(key, v);
+      INFO(key << " = '" << v << "'");
+      expect_refused(c, bad, {bad, key});
+    }
+  // Consistent-looking sizes that disagree with the stored tensors: refused naming a tensor, before
+  // a network of that size exists.
+  for (const std::string v : {"12", "16777216"}) {
+    auto c = base;
+    c.set_meta("policy.config.in", v);
+    c.set_meta("obs_dim", v);
+    INFO("in = obs_dim = " << v);
+    expect_refused(c, bad, {bad, "tensor"});
+  }
+  for (const std::string key : {"policy.config.hidden", "decoder.config.hidden"}) {  // 2^48 weights if built
+    auto c = base;
+    c.set_meta(key, "16777216,16777216");
+    expect_refused(c, bad, {bad, "tensor"});
+  }
+  for (const std::string key : {"open_loop_chunk", "normalize_actions", "has_decoder"}) {
+    auto c = base;
+    c.set_meta(key, "2");
+    expect_refused(c, bad, {bad, key});
+  }
+  CHECK_NOTHROW(Latent::load(good));  // the starting file is fine
+  std::filesystem::remove(good);
+  std::filesystem::remove(bad);
+}
+
+TEST_CASE("NaN or Inf in weights, normalisers, bounds or numeric config values is refused naming the tensor or key") {
+  auto p = make_policy(8);
+  p.set_action_bounds(Vec<float>::Constant(3, -2.f), Vec<float>::Constant(3, 2.f));
+  const std::string good = tmp("clam_runtime_policy_nan_good.ckpt"), bad = tmp("clam_runtime_policy_nan.ckpt");
+  p.save(good);
+  const auto base = clam_test::CraftedCheckpoint::read(good);
+  for (const std::string key : {"policy.config.negative_slope", "decoder.config.negative_slope"})
+    for (const std::string v : {"nan", "inf", "-inf", "1e999", "0.2x", ""}) {
+      auto c = base;
+      c.set_meta(key, v);
+      INFO(key << " = '" << v << "'");
+      expect_refused(c, bad, {bad, key});
+    }
+  std::vector<std::string> float_tensors;
+  for (const auto& t : base.tensors)
+    if (t.dtype == 1 && !t.data.empty()) float_tensors.push_back(t.name);
+  REQUIRE(float_tensors.size() >= 8);  // weights and biases of both networks, normalisers, bounds
+  for (const auto& name : float_tensors)
+    for (float v : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity()}) {
+      auto c = base;
+      const std::size_t n = c.tensor(name).data.size() / 4;
+      c.set_f32(name, n / 2, v);
+      INFO(name << "[" << n / 2 << "] = " << v);
+      expect_refused(c, bad, {bad, "'" + name + "'"});
+    }
+  std::filesystem::remove(good);
+  std::filesystem::remove(bad);
+}
+
+TEST_CASE("a policy checkpoint that loads never acts NaN: random weight changes (NaN, Inf, large) load and act finitely, or are refused") {
+  auto p = make_policy(9, 2);
+  const std::string good = tmp("clam_runtime_policy_fin_good.ckpt"), bad = tmp("clam_runtime_policy_fin.ckpt");
+  p.save(good);
+  const auto base = clam_test::CraftedCheckpoint::read(good);
+  std::vector<std::string> float_tensors;
+  for (const auto& t : base.tensors)
+    if (t.dtype == 1 && !t.data.empty()) float_tensors.push_back(t.name);
+  Rng r(11);
+  int loaded = 0, refused = 0;
+  std::vector<float> o(11), a(3);
+  for (int iter = 0; iter < 60; ++iter) {
+    auto c = base;
+    for (int k = 0; k < 4; ++k) {
+      const auto& name = float_tensors[r.below(float_tensors.size())];
+      const std::size_t n = c.tensor(name).data.size() / 4;
+      const float big[] = {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(),
+                           -std::numeric_limits<float>::infinity(), 1e4f, -1e4f, 1e-30f, 0.0f, -0.0f};
+      c.set_f32(name, r.below(n), big[r.below(std::size(big))]);
+    }
+    c.write(bad);
+    try {
+      auto q = Latent::load(bad);
+      ++loaded;
+      for (int t = 0; t < 20; ++t) {
+        for (auto& v : o) v = float(r.normal(0, 3));
+        q.act(o, a);
+        for (float v : a) REQUIRE(std::isfinite(v));
+      }
+    } catch (const CheckpointError& e) {
+      ++refused;
+      CHECK(std::string(e.what()).find(bad) != std::string::npos);
+    }
+  }
+  MESSAGE(loaded << " loaded, " << refused << " refused");
+  CHECK(loaded > 0);
+  CHECK(refused > 0);
+  std::filesystem::remove(good);
+  std::filesystem::remove(bad);
 }

@@ -7,8 +7,10 @@
 #include <clam/data/window_sampler.hpp>
 #include <doctest/doctest.h>
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 using namespace clam;
 namespace fs = std::filesystem;
@@ -199,4 +201,111 @@ TEST_CASE("normaliser: z-scores frames of a window, survives a checkpoint, rejec
   ck.put<float>("n.std", bad, {2});
   CHECK_THROWS_AS(m.load(Checkpoint::parse(ck.serialize()), "n.", 2), CheckpointError);
   CHECK_THROWS_AS(m.load(Checkpoint::parse(ck.serialize()), "n.", 3), CheckpointError);
+}
+
+// ---------------------------------------------------------------- hostile .npy files
+
+namespace {
+// A .npy file written byte by byte: `dict` is the header's Python literal, padded with spaces to
+// `header_len` bytes (0: the smallest 16-aligned length) and ended by a newline.
+void write_raw_npy(const std::string& path, const std::string& dict, const std::vector<unsigned char>& data, int major = 1,
+                   std::size_t header_len = 0) {
+  const std::size_t prefix = major == 1 ? 10 : 12;
+  if (header_len == 0) header_len = (prefix + dict.size() + 1 + 15) / 16 * 16 - prefix;
+  std::string h = dict;
+  if (h.size() + 1 <= header_len) h += std::string(header_len - h.size() - 1, ' ') + '\n';
+  std::string out = "\x93NUMPY";
+  out += char(major);
+  out += char(0);
+  for (std::size_t i = 0; i < (major == 1 ? 2u : 4u); ++i) out += char((h.size() >> (8 * i)) & 0xFF);
+  out += h;
+  out.append(reinterpret_cast<const char*>(data.data()), data.size());
+  std::ofstream f(path, std::ios::binary | std::ios::trunc);
+  f << out;
+}
+std::vector<unsigned char> float_bytes(const std::vector<float>& v) {
+  std::vector<unsigned char> b(v.size() * 4);
+  std::memcpy(b.data(), v.data(), b.size());
+  return b;
+}
+std::string dict_of(const std::string& descr, const std::string& shape) {
+  return "{'descr': '" + descr + "', 'fortran_order': False, 'shape': " + shape + ", }";
+}
+}  // namespace
+
+TEST_CASE("hostile .npy headers: shapes whose product wraps, negative or absurd dimensions, broken headers raise DataError") {
+  TempDir tmp;
+  const std::string path = (tmp.path / "x.npy").string();
+  NpyHeader h;
+  auto refused = [&](const std::string& dict, const std::vector<unsigned char>& data, const std::string& fragment, int major = 1) {
+    write_raw_npy(path, dict, data, major);
+    INFO(dict);
+    CHECK_THROWS_WITH_AS(read_npy_float<float>(path, h), doctest::Contains(fragment.c_str()), DataError);
+  };
+  refused(dict_of("<f4", "(4294967296, 4294967296)"), {}, "x.npy");               // 2^64 elements wrap to 0 bytes
+  refused(dict_of("<f4", "(4611686018427387905,)"), float_bytes({1.f}), "x.npy");  // (2^62 + 1) * 4 bytes wrap to 4
+  refused(dict_of("<f8", "(2305843009213693952, 8)"), {}, "x.npy");
+  refused(dict_of("<f4", "(-1, 2)"), {}, "x.npy");
+  refused(dict_of("<f4", "(18446744073709551617,)"), {}, "x.npy");
+  refused(dict_of("<f4", "(2, x)"), {}, "x.npy");
+  refused(dict_of("<f4", "(2,,)"), {}, "x.npy");
+  refused(dict_of("<f4", "2, 2"), {}, "x.npy");
+  refused(dict_of("<f99999999999999999999", "(1,)"), {}, "x.npy");
+  refused(dict_of("<f0", "(1,)"), {}, "x.npy");
+  refused("{'descr': '<f4', 'shape': (1,), }", float_bytes({1.f}), "x.npy");  // no fortran_order
+  refused("{'descr': '<f4', 'fortran_order': Maybe, 'shape': (1,), }", float_bytes({1.f}), "x.npy");
+  refused("{'descr': '<f4', 'descr': '<f4', 'fortran_order': False, 'shape': (1,), }", float_bytes({1.f}), "x.npy");
+  refused("", {}, "x.npy");
+  refused("{", {}, "x.npy");
+  refused(dict_of("<f4", "(1,)") + "}", float_bytes({1.f}), "x.npy");
+  // Version 3 and non-zero minor versions are not what this reader understands.
+  {
+    write_raw_npy(path, dict_of("<f4", "(1,)"), float_bytes({1.f}), 3);
+    CHECK_THROWS_AS(read_npy_float<float>(path, h), DataError);
+  }
+}
+
+TEST_CASE(".npy headers of any valid length, either version, keys in any order, read the right values") {
+  TempDir tmp;
+  const std::string path = (tmp.path / "ok.npy").string();
+  const std::vector<float> v{1.5f, -2.f, 3.25f, 4.f, 5.f, 6.f};
+  NpyHeader h;
+  // 134 = 0x86 bytes: a length whose low byte has its top bit set (xtensor 0.24's reader
+  // sign-extends it and reads the wrong header).
+  for (std::size_t len : {std::size_t(0), std::size_t(134), std::size_t(246), std::size_t(4086)}) {
+    write_raw_npy(path, dict_of("<f4", "(3, 2)"), float_bytes(v), 1, len);
+    INFO("header length " << len);
+    CHECK(read_npy_float<float>(path, h) == v);
+    CHECK(h.shape == std::vector<std::size_t>{3, 2});
+  }
+  write_raw_npy(path, dict_of("<f4", "(3, 2)"), float_bytes(v), 2);
+  CHECK(read_npy_float<float>(path, h) == v);
+  write_raw_npy(path, "{\"shape\": (6,), \"fortran_order\": False, \"descr\": \"<f4\"}", float_bytes(v));
+  CHECK(read_npy_float<float>(path, h) == v);
+  CHECK(h.shape == std::vector<std::size_t>{6});
+  write_raw_npy(path, dict_of("<f4", "(2, 0, 5)"), {});
+  CHECK(read_npy_float<float>(path, h).empty());
+  write_raw_npy(path, dict_of("<f4", "()"), float_bytes({7.f}));  // a 0-d array holds one value
+  CHECK(read_npy_float<float>(path, h) == std::vector<float>{7.f});
+}
+
+TEST_CASE("episode lengths that overflow an int64 sum, or exceed the observations, raise DataError before anything grows") {
+  TempDir tmp;
+  const std::string dir = (tmp.path / "lengths").string();
+  tagged({3, 4}).save(dir);
+  auto expect = [&](std::vector<std::int64_t> l, const std::string& fragment) {
+    write_npy(dir + "/episode_lengths.npy", l.data(), {l.size()});
+    INFO(fragment);
+    CHECK_THROWS_WITH_AS(TrajectoryDataset<float>::load(dir), doctest::Contains(fragment.c_str()), DataError);
+  };
+  const std::int64_t q = std::int64_t(1) << 62;  // four of them wrap an int64 sum to 0
+  expect({q, q, q, q + 7}, "episode_lengths.npy");
+  expect({std::numeric_limits<std::int64_t>::max(), 8}, "episode_lengths.npy");
+  expect({8}, "episode_lengths.npy");
+  // Zero-width observations are a DataError naming the file (not a ConfigError from the constructor).
+  std::vector<float> none;
+  write_npy(dir + "/observations.npy", none.data(), {7, 0});
+  std::vector<std::int64_t> ok{3, 4};
+  write_npy(dir + "/episode_lengths.npy", ok.data(), {2});
+  CHECK_THROWS_WITH_AS(TrajectoryDataset<float>::load(dir), doctest::Contains("observations.npy"), DataError);
 }

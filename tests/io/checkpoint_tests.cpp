@@ -3,6 +3,7 @@
 // tensor, bad magic) that always ends in CheckpointError naming the file and never changes the
 // model, and the atomic write.
 #include <clam/clam.hpp>
+#include <clam/io/config_io.hpp>
 #include <doctest/doctest.h>
 
 #include <sys/stat.h>
@@ -602,5 +603,107 @@ TEST_CASE("atomic write: no temp file left behind; unwritable destinations raise
     CHECK(read_bytes(old_path) == old);  // the old checkpoint is intact
   } else {
     MESSAGE("running as root: the read-only directory case is skipped");
+  }
+}
+
+// ---------------------------------------------------------------- sizes and values from files
+
+namespace {
+// A layer with one parameter of any (even absurd) shape: what a configuration read from a
+// crafted file could ask for.
+struct OddShape {
+  using Scalar = float;
+  struct Config {
+    Index rows = 1, cols = 1;
+  };
+  explicit OddShape(const Config& c) : w(c.rows, c.cols) {}
+  template <class V>
+  void visit_params(V&& v) {
+    v("w", w);
+  }
+  void init(Rng&) {}
+  Param<float> w;
+};
+}  // namespace
+
+TEST_CASE("parameter buffers: a shape whose size or offset overflows is a ShapeError, not a wrapped allocation") {
+  const Index big = std::numeric_limits<Index>::max();
+  for (const auto& [r, c] : std::vector<std::pair<Index, Index>>{{big, 2}, {2, big}, {Index(1) << 32, Index(1) << 32}, {-1, 4}, {4, -1}, {big, 1}}) {
+    INFO("shape (" << r << ", " << c << ")");
+    OddShape layer(OddShape::Config{r, c});
+    CHECK_THROWS_WITH_AS((void)ParameterSet<float>::layout(layer), doctest::Contains("parameter 'w'"), ShapeError);
+    CHECK_THROWS_AS(Network<OddShape>(OddShape::Config{r, c}), ShapeError);
+  }
+  OddShape fine(OddShape::Config{3, 5});
+  const auto entries = ParameterSet<float>::layout(fine);
+  REQUIRE(entries.size() == 1);
+  CHECK(entries[0].size() == 15);
+  Checkpoint ck;
+  CHECK_THROWS_AS(ck.put<float>("x", nullptr, {std::uint64_t(1) << 62, 8}), ShapeError);  // 2^65 elements
+  CHECK_THROWS_AS(ck.put<double>("x", nullptr, {std::uint64_t(1) << 61}), ShapeError);    // 2^64 bytes
+}
+
+TEST_CASE("load_network checks the stored tensors against a configuration before building it") {
+  TempDir dir;
+  Network<Small> src(small_config(), 3);
+  Checkpoint ck;
+  save_parameters(ck, "net.", src.params());
+  const Checkpoint read = Checkpoint::parse(ck.serialize(), "mem.ckpt");
+  auto loaded = load_network<Small>(read, "net.", small_config());
+  CHECK(unchanged(loaded.params(), snapshot(src.params())));
+  // A configuration 2^24 wide would need 2^26 floats; the file holds 26: refused, nothing built.
+  expect_checkpoint_error([&] { (void)load_network<Small>(read, "net.", small_config(3, Index(1) << 24)); },
+                          {"mem.ckpt", "'net.0.weight'", "(16777216, 3)"});
+  // A configuration the layers themselves refuse names the network.
+  expect_checkpoint_error([&] { (void)load_network<Small>(read, "net.", small_config(0)); }, {"mem.ckpt", "'net.'", "positive"});
+  expect_checkpoint_error([&] { (void)load_network<OddShape>(read, "net.", {Index(1) << 40, Index(1) << 40}); }, {"mem.ckpt", "'net.'"});
+}
+
+TEST_CASE("NaN or Inf in stored parameters is refused naming the tensor; the model stays untouched") {
+  Network<Small> src(small_config(), 3), dst(small_config(), 4);
+  const auto snap = snapshot(dst.params());
+  for (float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity()}) {
+    Network<Small> poisoned = src;
+    poisoned.params().values()[poisoned.params().find("2.bias")->offset + 1] = bad;
+    Checkpoint ck;
+    save_parameters(ck, "net.", poisoned.params());
+    const Checkpoint read = Checkpoint::parse(ck.serialize(), "nan.ckpt");
+    expect_checkpoint_error([&] { load_parameters(read, "net.", dst.params()); }, {"nan.ckpt", "'net.2.bias'", "non-finite", "index 1"});
+    CHECK(unchanged(dst.params(), snap));
+    expect_checkpoint_error([&] { (void)load_network<Small>(read, "net.", small_config()); }, {"nan.ckpt", "'net.2.bias'"});
+  }
+}
+
+TEST_CASE("stored configurations: strict sizes, finite numbers, and the slope round-trips exactly") {
+  using Mlp3 = Mlp<float, LeakyRelu>;
+  Mlp3::Config c;
+  c.in = 5;
+  c.hidden = {7, 9};
+  c.out = 2;
+  c.activation.negative_slope = 0.123456789;  // std::to_string would keep 0.123457
+  Checkpoint ck;
+  ConfigIO<Mlp3>::save(ck, "m.", c);
+  const auto back = ConfigIO<Mlp3>::load(Checkpoint::parse(ck.serialize(), "cfg.ckpt"), "m.");
+  CHECK(back.activation.negative_slope == c.activation.negative_slope);
+  CHECK(back.hidden == c.hidden);
+  c.hidden.clear();  // no hidden layer: stored as "" and read back as none
+  ConfigIO<Mlp3>::save(ck, "m.", c);
+  CHECK(ConfigIO<Mlp3>::load(Checkpoint::parse(ck.serialize(), "cfg.ckpt"), "m.").hidden.empty());
+  auto refused = [&](const std::string& key, const std::string& value) {
+    Checkpoint bad = Checkpoint::parse(ck.serialize(), "cfg.ckpt");
+    bad.set_meta(key, value);
+    INFO(key << " = '" << value << "'");
+    expect_checkpoint_error([&] { (void)ConfigIO<Mlp3>::load(bad, "m."); }, {"cfg.ckpt", "'" + key + "'"});
+  };
+  for (const std::string v : {"0", "-3", "16777217", "9223372036854775807", "99999999999999999999", "+5", "5 ", "0x10", "5.0", ""}) {
+    refused("m.in", v);
+    refused("m.out", v);
+  }
+  for (const std::string v : {"7,", ",7", "7,,9", "7,0", "7;9", "16777217"}) refused("m.hidden", v);
+  for (const std::string v : {"nan", "NaN", "inf", "-inf", "1e400", "0.1.2", "0.2 ", ""}) refused("m.negative_slope", v);
+  {
+    std::string many;
+    for (int i = 0; i < 1025; ++i) many += (i ? ",1" : "1");
+    refused("m.hidden", many);
   }
 }

@@ -12,6 +12,7 @@
 #include <type_traits>
 #include <variant>
 
+#include "../core/checked_size.hpp"
 #include "../core/error.hpp"
 #include "../core/network.hpp"
 #include "../data/normalizer.hpp"
@@ -115,36 +116,44 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
     ck.write(path);
   }
 
-  static RuntimePolicy load(const std::string& path) {
-    const Checkpoint ck = Checkpoint::read(path);
+  static RuntimePolicy load(const std::string& path) { return load(Checkpoint::read(path)); }
+
+  // Everything read from the file is checked before it is used: sizes are integers in
+  // [1, kMaxFileDim], flags 0 or 1, numbers finite; the stored tensors must match the stored
+  // configurations before any network is built (so the file bounds what is allocated) and hold
+  // only finite values; the policy must give a finite action at the mean observation. Any failure
+  // is a CheckpointError naming the file and the key or tensor.
+  static RuntimePolicy load(const Checkpoint& ck) {
+    const std::string& path = ck.source();
     if (!ck.has_meta("kind") || ck.meta("kind") != kKind) throw CheckpointError(path + ": not a clam run-time policy checkpoint");
-    if ((ck.meta("has_decoder") == "1") != has_decoder)
+    if (detail::meta_bool(ck, "has_decoder") != has_decoder)
       throw CheckpointError(path + ": policy " + (has_decoder ? "without" : "with") + " an action decoder, this type expects the other");
     Spec s;
-    s.obs_dim = detail::meta_index(ck, "obs_dim");
-    s.act_dim = detail::meta_index(ck, "act_dim");
-    s.latent_dim = detail::meta_index(ck, "latent_dim");
-    s.chunk = detail::meta_index(ck, "chunk");
-    s.open_loop_chunk = ck.meta("open_loop_chunk") == "1";
-    s.normalize_actions = ck.meta("normalize_actions") == "1";
-    Network<PolicyNet> policy(ConfigIO<PolicyNet>::load(ck, "policy.config."));
-    load_parameters(ck, "policy.", policy.params());
-    Normalizer<T> on, an;
-    on.load(ck, "obs_norm.", s.obs_dim);
-    an.load(ck, "act_norm.", s.act_dim);
-    auto finish = [&](RuntimePolicy p) {
-      if (ck.has("action_low")) {
-        Vec<T> lo(s.act_dim), hi(s.act_dim);
-        ck.get<T>("action_low", std::span<T>(lo.data(), s.act_dim), {static_cast<std::uint64_t>(s.act_dim)});
-        ck.get<T>("action_high", std::span<T>(hi.data(), s.act_dim), {static_cast<std::uint64_t>(s.act_dim)});
-        p.set_action_bounds(lo, hi);
-      }
-      return p;
-    };
+    s.obs_dim = detail::meta_size(ck, "obs_dim");
+    s.act_dim = detail::meta_size(ck, "act_dim");
+    s.latent_dim = detail::meta_size(ck, "latent_dim");
+    s.chunk = detail::meta_size(ck, "chunk");
+    s.open_loop_chunk = detail::meta_bool(ck, "open_loop_chunk");
+    s.normalize_actions = detail::meta_bool(ck, "normalize_actions");
     try {
+      Network<PolicyNet> policy = load_network<PolicyNet>(ck, "policy.", ConfigIO<PolicyNet>::load(ck, "policy.config."));
+      Normalizer<T> on, an;
+      on.load(ck, "obs_norm.", s.obs_dim);
+      an.load(ck, "act_norm.", s.act_dim);
+      auto finish = [&](RuntimePolicy p) {
+        if (ck.has("action_low") || ck.has("action_high")) {
+          Vec<T> lo(s.act_dim), hi(s.act_dim);
+          for (auto [name, v] : {std::pair<const char*, Vec<T>*>{"action_low", &lo}, {"action_high", &hi}}) {
+            ck.get<T>(name, std::span<T>(v->data(), s.act_dim), {static_cast<std::uint64_t>(s.act_dim)});
+            require_finite(ck, name);
+          }
+          p.set_action_bounds(lo, hi);
+        }
+        p.require_finite_action_at_mean();
+        return p;
+      };
       if constexpr (has_decoder) {
-        Network<DecoderNet> dec(ConfigIO<DecoderNet>::load(ck, "decoder.config."));
-        load_parameters(ck, "decoder.", dec.params());
+        Network<DecoderNet> dec = load_network<DecoderNet>(ck, "decoder.", ConfigIO<DecoderNet>::load(ck, "decoder.config."));
         return finish(RuntimePolicy(s, on, an, std::move(policy), std::move(dec)));
       } else {
         return finish(RuntimePolicy(s, on, an, std::move(policy)));
@@ -161,9 +170,10 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
     auto fail = [&](const std::string& m) { throw ConfigError(who + ": " + m); };
     if (spec_.obs_dim <= 0 || spec_.act_dim <= 0 || spec_.latent_dim <= 0 || spec_.chunk <= 0) fail("sizes must be positive");
     if (policy_.in_features() != spec_.obs_dim) fail("policy takes " + std::to_string(policy_.in_features()) + " inputs, obs_dim is " + std::to_string(spec_.obs_dim));
-    if (policy_.out_features() != spec_.latent_dim * spec_.chunk)
-      fail("policy gives " + std::to_string(policy_.out_features()) + " outputs, expected latent_dim x chunk = " +
-           std::to_string(spec_.latent_dim * spec_.chunk));
+    Index per_call = 0;
+    if (!checked_mul(spec_.latent_dim, spec_.chunk, per_call)) fail("latent_dim x chunk overflows");
+    if (policy_.out_features() != per_call)
+      fail("policy gives " + std::to_string(policy_.out_features()) + " outputs, expected latent_dim x chunk = " + std::to_string(per_call));
     if constexpr (has_decoder) {
       if (decoder_->in_features() != spec_.latent_dim) fail("decoder input does not match latent_dim");
       if (decoder_->out_features() != spec_.act_dim) fail("decoder output does not match act_dim");
@@ -172,6 +182,15 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
     }
     if (obs_norm_.dim() != spec_.obs_dim) fail("observation normaliser has the wrong size");
     if (spec_.normalize_actions && act_norm_.dim() != spec_.act_dim) fail("action normaliser has the wrong size");
+  }
+  // A loaded policy whose weights are finite can still overflow float; probe it once where its
+  // inputs are most typical.
+  void require_finite_action_at_mean() {
+    Vec<T> a(spec_.act_dim);
+    const Vec<T> o = obs_norm_.mean();
+    act(std::span<const T>(o.data(), static_cast<std::size_t>(o.size())), std::span<T>(a.data(), static_cast<std::size_t>(a.size())));
+    reset();
+    if (!a.allFinite()) throw ConfigError("the policy gives a non-finite action at the mean observation");
   }
   // Every buffer act() touches is sized here, and one warm-up call sizes the layer caches.
   void allocate() {

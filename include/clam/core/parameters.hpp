@@ -4,11 +4,13 @@
 // work on their views.
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
 #include <new>
 #include <string>
 #include <string_view>
 #include <vector>
 
+#include "checked_size.hpp"
 #include "error.hpp"
 #include "tensor.hpp"
 
@@ -111,22 +113,22 @@ class ParameterSet {
   // Lays out every parameter of `net` in one buffer (each tensor 64-byte aligned) and binds views.
   template <class Net>
   void bind(Net& net) {
-    entries_.clear();
-    std::size_t offset = 0;
-    const std::size_t align = 64 / sizeof(T) > 0 ? 64 / sizeof(T) : 1;
-    net.visit_params([&](std::string_view name, Param<T>& p) {
-      for (const auto& e : entries_)
-        if (e.name == name) throw ConfigError("duplicate parameter name '" + std::string(name) + "'");
-      entries_.push_back(Entry{std::string(name), p.rows(), p.cols(), offset});
-      offset += (static_cast<std::size_t>(p.size()) + align - 1) / align * align;
-    });
-    values_.assign(offset, T(0));
-    grads_.assign(offset, T(0));
+    std::size_t total = 0;
+    entries_ = plan(net, total);
+    values_.assign(total, T(0));
+    grads_.assign(total, T(0));
     std::size_t i = 0;
     net.visit_params([&](std::string_view, Param<T>& p) {
       p.bind(values_.data() + entries_[i].offset, grads_.data() + entries_[i].offset);
       ++i;
     });
+  }
+  // The entries bind() would make for `net`, computed without allocating the buffers: a loader
+  // compares them with a file before it builds a network sized by that file.
+  template <class Net>
+  static std::vector<Entry> layout(Net& net) {
+    std::size_t total = 0;
+    return plan(net, total);
   }
 
   const std::vector<Entry>& entries() const { return entries_; }
@@ -157,6 +159,36 @@ class ParameterSet {
   }
 
  private:
+  // Names, shapes and offsets; `total` receives the buffer length. Every size is checked: a
+  // negative shape or a buffer that would overflow is a ShapeError naming the parameter.
+  template <class Net>
+  static std::vector<Entry> plan(Net& net, std::size_t& total) {
+    std::vector<Entry> entries;
+    std::size_t offset = 0;
+    constexpr std::size_t align = 64 / sizeof(T) > 0 ? 64 / sizeof(T) : 1;
+    constexpr std::size_t max_elements = static_cast<std::size_t>(PTRDIFF_MAX) / sizeof(T);
+    net.visit_params([&](std::string_view name, Param<T>& p) {
+      for (const auto& e : entries)
+        if (e.name == name) throw ConfigError("duplicate parameter name '" + std::string(name) + "'");
+      std::size_t n = 0, padded = 0, end = 0;
+      const bool fits = p.rows() >= 0 && p.cols() >= 0 &&
+                        checked_mul(static_cast<std::size_t>(p.rows()), static_cast<std::size_t>(p.cols()), n) &&
+                        checked_add(n, align - 1, padded) && checked_add(offset, padded / align * align, end) && end <= max_elements;
+      if (!fits) {
+        std::string msg = "parameter '";
+        msg += name;
+        msg += "' of shape (" + std::to_string(p.rows());
+        msg += ", " + std::to_string(p.cols());
+        msg += ") does not fit in a parameter buffer";
+        throw ShapeError(msg);
+      }
+      entries.push_back(Entry{std::string(name), p.rows(), p.cols(), offset});
+      offset = end;
+    });
+    total = offset;
+    return entries;
+  }
+
   std::vector<Entry> entries_;
   std::vector<T, detail::CacheLineAllocator<T>> values_, grads_;
 };

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <span>
 #include <string>
+#include <vector>
 
 #include "../core/error.hpp"
 #include "../core/tensor.hpp"
@@ -63,13 +64,21 @@ class Normalizer {
     ck.put<T>(prefix + "mean", mean_.data(), {static_cast<std::uint64_t>(dim())});
     ck.put<T>(prefix + "std", std_.data(), {static_cast<std::uint64_t>(dim())});
   }
+  // Shapes are checked before anything is allocated (expect_dim may come from the same file).
   void load(const Checkpoint& ck, const std::string& prefix, Index expect_dim) {
+    const std::vector<std::uint64_t> shape{static_cast<std::uint64_t>(expect_dim)};
+    ck.expect<T>(prefix + "mean", shape);
+    ck.expect<T>(prefix + "std", shape);
     Vec<T> m(expect_dim), s(expect_dim);
-    ck.get<T>(prefix + "mean", std::span<T>(m.data(), expect_dim), {static_cast<std::uint64_t>(expect_dim)});
-    ck.get<T>(prefix + "std", std::span<T>(s.data(), expect_dim), {static_cast<std::uint64_t>(expect_dim)});
-    for (Index i = 0; i < expect_dim; ++i)
-      if (!(s(i) > 0) || !std::isfinite(s(i)) || !std::isfinite(m(i)))
-        throw CheckpointError(ck.source() + ": tensor '" + prefix + "std' or '" + prefix + "mean' holds an invalid value at " + std::to_string(i));
+    ck.get<T>(prefix + "mean", std::span<T>(m.data(), expect_dim), shape);
+    ck.get<T>(prefix + "std", std::span<T>(s.data(), expect_dim), shape);
+    for (Index i = 0; i < expect_dim; ++i) {
+      if (!std::isfinite(m(i)))
+        throw CheckpointError(ck.source() + ": tensor '" + prefix + "mean' holds a non-finite value at " + std::to_string(i));
+      if (!(s(i) > 0) || !std::isfinite(s(i)))
+        throw CheckpointError(ck.source() + ": tensor '" + prefix + "std' holds " + std::to_string(s(i)) + " at " + std::to_string(i) +
+                              " (a standard deviation must be positive and finite)");
+    }
     mean_ = m;
     std_ = s;
     inv_std_ = std_.cwiseInverse();

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "../core/checked_size.hpp"
 #include "../core/error.hpp"
 #include "../core/tensor.hpp"
 #include "npy.hpp"
@@ -104,20 +105,19 @@ class TrajectoryDataset {
     if (!fs::exists(obs_path)) throw DataError(obs_path + ": missing (every data set needs observations.npy)");
     if (!fs::exists(len_path)) throw DataError(len_path + ": missing (every data set needs episode_lengths.npy)");
     NpyHeader oh, lh, ah;
-    std::vector<T> obs = read_npy_float<T>(obs_path, oh);
-    std::vector<Index> shape;
-    if (oh.shape.size() == 2) {
-      shape = {static_cast<Index>(oh.shape[1])};
-    } else if (oh.shape.size() == 4) {
-      shape = {static_cast<Index>(oh.shape[1]), static_cast<Index>(oh.shape[2]), static_cast<Index>(oh.shape[3])};
-      if (oh.descr == "|u1")
-        for (auto& v : obs) v /= T(255);
-    } else {
+    std::vector<T> obs = read_npy_float<T>(obs_path, oh);  // its size is bounded by the file's (npy.hpp)
+    if (oh.shape.size() != 2 && oh.shape.size() != 4)
       throw DataError(obs_path + ": shape " + npy_shape_str(oh.shape) + " has rank " + std::to_string(oh.shape.size()) +
                       "; expected (N, obs_dim) or (N, H, W, C)");
-    }
+    if (oh.shape[0] == 0) throw DataError(obs_path + ": empty data set (0 observations)");
+    for (std::size_t i = 1; i < oh.shape.size(); ++i)
+      if (oh.shape[i] == 0) throw DataError(obs_path + ": shape " + npy_shape_str(oh.shape) + " has a zero-width observation");
+    // Every dimension is now >= 1 and the product is the file's element count: all fit in Index.
     const auto N = static_cast<Index>(oh.shape[0]);
-    if (N == 0) throw DataError(obs_path + ": empty data set (0 observations)");
+    std::vector<Index> shape;
+    for (std::size_t i = 1; i < oh.shape.size(); ++i) shape.push_back(static_cast<Index>(oh.shape[i]));
+    if (oh.shape.size() == 4 && oh.descr == "|u1")
+      for (auto& v : obs) v /= T(255);
     check_finite(obs, obs_path);
     const auto lengths = read_npy_int(len_path, lh);
     if (lh.shape.size() != 1) throw DataError(len_path + ": shape " + npy_shape_str(lh.shape) + " should be (num_episodes,)");
@@ -126,7 +126,9 @@ class TrajectoryDataset {
     for (std::size_t i = 0; i < lengths.size(); ++i) {
       if (lengths[i] < 1)
         throw DataError(len_path + ": episode " + std::to_string(i) + " has length " + std::to_string(lengths[i]) + " (must be >= 1)");
-      total += lengths[i];
+      if (!checked_add<std::int64_t>(total, lengths[i], total))
+        throw DataError(len_path + ": episode lengths overflow a 64-bit sum at episode " + std::to_string(i) + " (" + obs_path +
+                        " holds " + std::to_string(N) + " observations)");
     }
     if (total != N)
       throw DataError(len_path + ": episode lengths sum to " + std::to_string(total) + " but " + obs_path + " holds " +

@@ -10,6 +10,7 @@
 // truncated or corrupted file always ends in CheckpointError, never in a crash.
 #include <bit>
 #include <cerrno>
+#include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
@@ -22,7 +23,9 @@
 #include <unistd.h>
 #include <vector>
 
+#include "../core/checked_size.hpp"
 #include "../core/error.hpp"
+#include "../core/network.hpp"
 #include "../core/parameters.hpp"
 
 namespace clam {
@@ -65,10 +68,18 @@ struct TensorRecord {
   DType dtype = DType::f32;
   std::vector<std::uint64_t> shape;
   std::vector<unsigned char> bytes;
+  // Element count; a shape whose count overflows 64 bits is a ShapeError (parse() refuses such
+  // files before a record exists, so this fires only for shapes built in code).
   std::uint64_t numel() const {
     std::uint64_t n = 1;
-    for (auto d : shape) n *= d;
+    for (auto d : shape)
+      if (!checked_mul(n, d, n)) throw ShapeError("tensor shape " + shape_text() + " has more elements than 64 bits count");
     return n;
+  }
+  std::string shape_text() const {
+    std::string out = "(";
+    for (std::size_t i = 0; i < shape.size(); ++i) out += (i ? ", " : "") + std::to_string(shape[i]);
+    return out + ")";
   }
 };
 
@@ -84,7 +95,10 @@ class Checkpoint {
     TensorRecord r;
     r.dtype = dtype_of<T>();
     r.shape = std::move(shape);
-    r.bytes.resize(r.numel() * sizeof(T));
+    std::uint64_t nbytes = 0;
+    if (!checked_mul<std::uint64_t>(r.numel(), sizeof(T), nbytes))
+      throw ShapeError("Checkpoint::put('" + name + "'): shape " + r.shape_text() + " overflows a byte count");
+    r.bytes.resize(nbytes);
     if (!r.bytes.empty()) std::memcpy(r.bytes.data(), data, r.bytes.size());
     tensors_[name] = std::move(r);
   }
@@ -109,9 +123,10 @@ class Checkpoint {
     if (it == tensors_.end()) throw CheckpointError(where() + ": missing tensor '" + name + "'");
     return it->second;
   }
-  // Validated copy into `out` (exact dtype and element count).
+  // The record `name` after checking its dtype and shape (CheckpointError naming both): check
+  // before allocating a destination whose size came from elsewhere in the file.
   template <class T>
-  void get(const std::string& name, std::span<T> out, const std::vector<std::uint64_t>& expect_shape) const {
+  const TensorRecord& expect(const std::string& name, const std::vector<std::uint64_t>& expect_shape) const {
     const auto& r = record(name);
     if (r.dtype != dtype_of<T>())
       throw CheckpointError(where() + ": tensor '" + name + "' has dtype " + dtype_name(r.dtype) + ", expected " +
@@ -119,6 +134,12 @@ class Checkpoint {
     if (r.shape != expect_shape)
       throw CheckpointError(where() + ": tensor '" + name + "' has shape " + shape_str(r.shape) + ", expected " +
                             shape_str(expect_shape));
+    return r;
+  }
+  // Validated copy into `out` (exact dtype and element count).
+  template <class T>
+  void get(const std::string& name, std::span<T> out, const std::vector<std::uint64_t>& expect_shape) const {
+    const auto& r = expect<T>(name, expect_shape);
     if (r.bytes.size() != out.size_bytes())  // the caller's buffer disagrees with the shape it asked for
       throw ShapeError("Checkpoint::get('" + name + "'): destination holds " + std::to_string(out.size()) + " elements, shape " +
                        shape_str(expect_shape) + " has " + std::to_string(r.bytes.size() / sizeof(T)));
@@ -133,8 +154,7 @@ class Checkpoint {
 
   // ---- files ----
   std::vector<unsigned char> serialize() const {
-    std::vector<unsigned char> b;
-    b.insert(b.end(), kMagic, kMagic + 8);
+    std::vector<unsigned char> b(std::begin(kMagic), std::end(kMagic));
     put_u32(b, kFormatVersion);
     put_u32(b, static_cast<std::uint32_t>(meta_.size()));
     for (const auto& [k, v] : meta_) {
@@ -330,11 +350,34 @@ void save_parameters(Checkpoint& ck, const std::string& prefix, const ParameterS
     ck.put<T>(prefix + e.name, params.values() + e.offset, {static_cast<std::uint64_t>(e.rows), static_cast<std::uint64_t>(e.cols)});
 }
 
-// Loads every parameter; validates all names, dtypes and shapes before copying anything, so a
-// mismatched checkpoint leaves the model untouched.
+// Index of the first NaN or Inf among a float tensor's values, or -1 (other dtypes: -1).
+inline std::int64_t first_non_finite(const TensorRecord& r) {
+  auto scan = [&](auto zero) -> std::int64_t {
+    using V = decltype(zero);
+    const std::size_t n = r.bytes.size() / sizeof(V);
+    for (std::size_t i = 0; i < n; ++i) {
+      V v;
+      std::memcpy(&v, r.bytes.data() + i * sizeof(V), sizeof(V));
+      if (!std::isfinite(v)) return static_cast<std::int64_t>(i);
+    }
+    return -1;
+  };
+  if (r.dtype == DType::f32) return scan(0.0f);
+  if (r.dtype == DType::f64) return scan(0.0);
+  return -1;
+}
+// Throws CheckpointError naming tensor `name` when it holds a NaN or Inf.
+inline void require_finite(const Checkpoint& ck, const std::string& name) {
+  const std::int64_t i = first_non_finite(ck.record(name));
+  if (i >= 0)
+    throw CheckpointError(ck.source() + ": tensor '" + name + "' holds a non-finite value (NaN or Inf) at flat index " + std::to_string(i));
+}
+
+// Checks that the checkpoint holds "<prefix><name>" for every entry, with the entry's dtype and
+// shape and only finite values (CheckpointError naming the tensor otherwise).
 template <class T>
-void load_parameters(const Checkpoint& ck, const std::string& prefix, ParameterSet<T>& params) {
-  for (const auto& e : params.entries()) {
+void check_parameters(const Checkpoint& ck, const std::string& prefix, const std::vector<typename ParameterSet<T>::Entry>& entries) {
+  for (const auto& e : entries) {
     const std::string name = prefix + e.name;
     const auto& r = ck.record(name);
     const std::vector<std::uint64_t> want{static_cast<std::uint64_t>(e.rows), static_cast<std::uint64_t>(e.cols)};
@@ -344,11 +387,46 @@ void load_parameters(const Checkpoint& ck, const std::string& prefix, ParameterS
     if (r.shape != want)
       throw CheckpointError(ck.source() + ": tensor '" + name + "' has shape " + Checkpoint::shape_str(r.shape) + ", model expects " +
                             Checkpoint::shape_str(want));
+    require_finite(ck, name);
   }
+}
+
+// Loads every parameter; validates all names, dtypes, shapes and values before copying anything,
+// so a mismatched checkpoint leaves the model untouched.
+template <class T>
+void load_parameters(const Checkpoint& ck, const std::string& prefix, ParameterSet<T>& params) {
+  check_parameters<T>(ck, prefix, params.entries());
   for (const auto& e : params.entries()) {
     const auto& r = ck.record(prefix + e.name);
     std::memcpy(params.values() + e.offset, r.bytes.data(), r.bytes.size());
   }
+}
+
+// Checks the stored tensors "<prefix>*" against the layout a network of configuration `cfg`
+// would have, without allocating its parameters: call it before building a network whose
+// configuration came from the same file, so the file bounds what gets allocated. Errors are
+// CheckpointError naming the file and the tensor (or `prefix` for a configuration its layers
+// refuse).
+template <class Net>
+void check_network(const Checkpoint& ck, const std::string& prefix, const typename Net::Config& cfg) {
+  try {
+    Net layout_only(cfg);  // layers hold shapes only until a ParameterSet binds them
+    check_parameters<typename Net::Scalar>(ck, prefix, ParameterSet<typename Net::Scalar>::layout(layout_only));
+  } catch (const CheckpointError&) {
+    throw;
+  } catch (const Error& e) {
+    throw CheckpointError(ck.source() + ": network '" + prefix + "' cannot be built from its stored configuration (" + e.what() + ")");
+  }
+}
+
+// A network of configuration `cfg` (read from `ck`) with its parameters "<prefix>*" loaded,
+// checked by check_network first.
+template <class Net>
+Network<Net> load_network(const Checkpoint& ck, const std::string& prefix, const typename Net::Config& cfg) {
+  check_network<Net>(ck, prefix, cfg);
+  Network<Net> net(cfg);
+  load_parameters(ck, prefix, net.params());
+  return net;
 }
 
 }  // namespace clam

@@ -2,8 +2,15 @@
 // Network configurations stored as checkpoint metadata, so a saved model can be rebuilt without
 // the caller knowing its sizes (the run-time policy, clam-train outputs). Specialise
 // clam::ConfigIO<YourLayer> with save / load to make your own layer types storable.
-#include <sstream>
+// Loading is strict, since the values come from a file anyone can write: every size is an
+// integer in [1, kMaxFileDim] (core/checked_size.hpp), every number finite, every flag 0 or 1;
+// anything else is a CheckpointError naming the file, the key and the value.
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <optional>
 #include <string>
+#include <string_view>
 #include <tuple>
 #include <vector>
 
@@ -18,41 +25,71 @@ template <class Net>
 struct ConfigIO;  // primary: not storable (a compile error names the type)
 
 namespace detail {
+// A stored network has at most this many hidden layers.
+inline constexpr std::size_t kMaxFileLayers = 1024;
+
 inline std::string join_ints(const std::vector<Index>& v) {
   std::string s;
-  for (std::size_t i = 0; i < v.size(); ++i) s += (i ? "," : "") + std::to_string(v[i]);
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    if (i) s += ',';
+    s += std::to_string(v[i]);
+  }
   return s;
 }
+// Shortest text that reads back as exactly `v` (std::to_string keeps only 6 decimals).
+inline std::string format_double(double v) {
+  char buf[32];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, r.ptr);
+}
+// Strict parsing of metadata written by the savers: the whole text is one decimal integer in
+// [lo, hi] (no sign, spaces or suffix), or one finite number.
+inline std::optional<long long> parse_integer(std::string_view s, long long lo, long long hi) {
+  long long v = 0;
+  const auto r = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (s.empty() || r.ec != std::errc() || r.ptr != s.data() + s.size() || v < lo || v > hi) return std::nullopt;
+  return v;
+}
+inline std::string range_text(long long lo, long long hi) { return "[" + std::to_string(lo) + ", " + std::to_string(hi) + "]"; }
+
+// "64,64" -> {64, 64}; "" -> {} (no hidden layers). Each entry is a size in [1, kMaxFileDim].
 inline std::vector<Index> split_ints(const std::string& s, const std::string& where) {
   std::vector<Index> out;
-  std::stringstream ss(s);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    if (item.empty()) continue;
-    try {
-      std::size_t used = 0;
-      const long long v = std::stoll(item, &used);
-      if (used != item.size() || v <= 0) throw std::invalid_argument(item);
-      out.push_back(static_cast<Index>(v));
-    } catch (const std::exception&) {
-      throw CheckpointError(where + ": '" + item + "' is not a positive integer");
-    }
+  if (s.empty()) return out;
+  std::size_t p = 0;
+  for (;;) {
+    const std::size_t q = std::min(s.find(',', p), s.size());
+    const std::string_view item(s.data() + p, q - p);
+    const auto v = parse_integer(item, 1, kMaxFileDim);
+    if (!v) throw CheckpointError(where + ": '" + std::string(item) + "' is not an integer in " + range_text(1, kMaxFileDim));
+    if (out.size() == kMaxFileLayers) throw CheckpointError(where + ": more than " + std::to_string(kMaxFileLayers) + " entries");
+    out.push_back(static_cast<Index>(*v));
+    if (q == s.size()) break;
+    p = q + 1;
   }
   return out;
 }
-inline Index meta_index(const Checkpoint& ck, const std::string& key) {
-  const auto v = split_ints(ck.meta(key), ck.source() + ": metadata '" + key + "'");
-  if (v.size() != 1) throw CheckpointError(ck.source() + ": metadata '" + key + "' should be one positive integer");
-  return v[0];
+// A size stored as metadata `key`: an integer in [lo, hi] (by default a positive size up to
+// kMaxFileDim), else CheckpointError naming the file, the key and the value.
+inline Index meta_size(const Checkpoint& ck, const std::string& key, Index lo = 1, Index hi = kMaxFileDim) {
+  const std::string& text = ck.meta(key);
+  const auto v = parse_integer(text, lo, hi);
+  if (!v) throw CheckpointError(ck.source() + ": metadata '" + key + "' is '" + text + "', expected an integer in " + range_text(lo, hi));
+  return static_cast<Index>(*v);
 }
+inline Index meta_index(const Checkpoint& ck, const std::string& key) { return meta_size(ck, key); }
 inline double meta_double(const Checkpoint& ck, const std::string& key) {
-  try {
-    return std::stod(ck.meta(key));
-  } catch (const CheckpointError&) {
-    throw;
-  } catch (const std::exception&) {
-    throw CheckpointError(ck.source() + ": metadata '" + key + "' is not a number");
-  }
+  const std::string& text = ck.meta(key);
+  double v = 0;
+  const auto r = std::from_chars(text.data(), text.data() + text.size(), v);
+  if (text.empty() || r.ec != std::errc() || r.ptr != text.data() + text.size() || !std::isfinite(v))
+    throw CheckpointError(ck.source() + ": metadata '" + key + "' is '" + text + "', expected a finite number");
+  return v;
+}
+inline bool meta_bool(const Checkpoint& ck, const std::string& key) {
+  const std::string& text = ck.meta(key);
+  if (text != "0" && text != "1") throw CheckpointError(ck.source() + ": metadata '" + key + "' is '" + text + "', expected 0 or 1");
+  return text == "1";
 }
 template <class A>
 struct ActivationName;
@@ -87,7 +124,7 @@ struct ConfigIO<Mlp<T, Act>> {
     ck.set_meta(p + "hidden", detail::join_ints(c.hidden));
     ck.set_meta(p + "out", std::to_string(c.out));
     ck.set_meta(p + "output", c.output == OutputActivation::tanh ? "tanh" : "none");
-    if constexpr (std::is_same_v<Act<T>, LeakyRelu<T>>) ck.set_meta(p + "negative_slope", std::to_string(c.activation.negative_slope));
+    if constexpr (std::is_same_v<Act<T>, LeakyRelu<T>>) ck.set_meta(p + "negative_slope", detail::format_double(c.activation.negative_slope));
   }
   static C load(const Checkpoint& ck, const std::string& p) {
     const std::string want = std::string("mlp/") + detail::ActivationName<Act<T>>::value;

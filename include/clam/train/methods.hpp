@@ -241,7 +241,7 @@ inline MlpSizes load_sizes(const Checkpoint& ck) {
   const std::string w = ck.source() + ": metadata ";
   s.obs_dim = meta_index(ck, "sizes.obs_dim");
   s.act_dim = meta_index(ck, "sizes.act_dim");
-  s.context = std::stoll(ck.meta("sizes.context"));
+  s.context = meta_size(ck, "sizes.context", 0, kMaxFileDim);
   s.latent_dim = meta_index(ck, "sizes.latent_dim");
   s.idm_hidden = split_ints(ck.meta("sizes.idm_hidden"), w + "sizes.idm_hidden");
   s.fdm_hidden = split_ints(ck.meta("sizes.fdm_hidden"), w + "sizes.fdm_hidden");
@@ -310,27 +310,37 @@ inline std::unique_ptr<LatentAnnotator> load_latent_annotator(const std::string&
   const Checkpoint ck = Checkpoint::read(path);
   if (!ck.has_meta("kind") || ck.meta("kind") != "clam-latent-action-model")
     throw CheckpointError(path + ": not a clam latent action model checkpoint (write one with clam-train)");
-  const MlpSizes s = load_sizes(ck);
-  Normalizer<float> on, an;
-  on.load(ck, "obs_norm.", s.obs_dim);
-  an.load(ck, "act_norm.", s.act_dim);
-  const bool denorm = ck.meta("denormalize_actions") == "1";
-  const std::string q = ck.meta("quantizer");
-  if (q == "continuous") {
-    auto lam = std::make_shared<MlpLatentActionModel<float, Continuous>>(mlp_clam_config<float>(s));
-    lam->load(ck, "lam.");
-    return std::make_unique<MlpLatentAnnotator<Continuous>>(lam, on, an, denorm);
+  try {
+    const MlpSizes s = load_sizes(ck);
+    Normalizer<float> on, an;
+    on.load(ck, "obs_norm.", s.obs_dim);
+    an.load(ck, "act_norm.", s.act_dim);
+    const bool denorm = meta_bool(ck, "denormalize_actions");
+    // The stored tensors are checked against the sizes before the model is built (io/checkpoint.hpp).
+    auto build = [&]<template <class> class Q>(const typename MlpLatentActionModel<float, Q>::Config& c) -> std::unique_ptr<LatentAnnotator> {
+      check_network<Net>(ck, "lam.idm.", c.idm);
+      check_network<Net>(ck, "lam.fdm.", c.fdm);
+      check_network<Q<float>>(ck, "lam.quantizer.", c.quant);
+      check_network<Net>(ck, "lam.decoder.", c.decoder);
+      auto lam = std::make_shared<MlpLatentActionModel<float, Q>>(c);
+      lam->load(ck, "lam.");
+      return std::make_unique<MlpLatentAnnotator<Q>>(lam, on, an, denorm);
+    };
+    const std::string q = ck.meta("quantizer");
+    if (q == "continuous") return build.template operator()<Continuous>(mlp_clam_config<float>(s));
+    if (q == "vq") {
+      typename VectorQuantizer<float>::Config qc;
+      qc.latent_dim = s.latent_dim;
+      qc.codebook_size = meta_index(ck, "vq.codebook_size");
+      qc.commitment = meta_double(ck, "vq.commitment");
+      return build.template operator()<VectorQuantizer>(mlp_lam_config<float, VectorQuantizer>(s, qc));
+    }
+    throw CheckpointError(path + ": unknown quantizer '" + q + "'");
+  } catch (const CheckpointError&) {
+    throw;
+  } catch (const Error& e) {
+    throw CheckpointError(path + ": inconsistent latent action model (" + e.what() + ")");
   }
-  if (q == "vq") {
-    typename VectorQuantizer<float>::Config qc;
-    qc.latent_dim = s.latent_dim;
-    qc.codebook_size = meta_index(ck, "vq.codebook_size");
-    qc.commitment = meta_double(ck, "vq.commitment");
-    auto lam = std::make_shared<MlpLatentActionModel<float, VectorQuantizer>>(mlp_lam_config<float, VectorQuantizer>(s, qc));
-    lam->load(ck, "lam.");
-    return std::make_unique<MlpLatentAnnotator<VectorQuantizer>>(lam, on, an, denorm);
-  }
-  throw CheckpointError(path + ": unknown quantizer '" + q + "'");
 }
 
 // Trains `cfg.method` on the data and returns its run-time policy and a report.
