@@ -9,8 +9,10 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <tuple>
 
 #include "options.hpp"
+#include "run_output.hpp"
 
 using namespace clam;
 
@@ -77,14 +79,14 @@ int main(int argc, char** argv) {
     cfg.sizes.decoder_embedding = cfg.sizes.policy_embedding = std::min<Index>(hidden, 512);
     cfg.sizes.tanh_actions = opt.flag("tanh-actions");
     const double holdout = opt.real("holdout", 0.1, 0.0, 0.9);
-    const std::string out = opt.required("out");
     cfg.log.quiet = opt.flag("quiet");
-    std::filesystem::create_directories(out);
-    cfg.log.csv = out + "/loss.csv";
+    cli::RunOutput out(opt.required("out"), "clam-train", {"policy.ckpt", "lam.ckpt", "report.json", "loss*.csv"});
 
-    const auto unl = TrajectoryDataset<float>::load(opt.required("unlabeled"), ActionsOnLoad::ignore);
-    const auto lab_all = TrajectoryDataset<float>::load(opt.required("labeled"), ActionsOnLoad::required);
-    const auto expert = TrajectoryDataset<float>::load(opt.required("expert"), ActionsOnLoad::optional);
+    // Every input is validated before anything is created under --out.
+    const std::string unl_dir = opt.required("unlabeled"), lab_dir = opt.required("labeled"), exp_dir = opt.required("expert");
+    const auto unl = TrajectoryDataset<float>::load(unl_dir, ActionsOnLoad::ignore);
+    const auto lab_all = TrajectoryDataset<float>::load(lab_dir, ActionsOnLoad::required);
+    const auto expert = TrajectoryDataset<float>::load(exp_dir, ActionsOnLoad::optional);
     if (unl.obs_dim() != lab_all.obs_dim() || expert.obs_dim() != lab_all.obs_dim())
       throw DataError("observation sizes differ: unlabeled " + std::to_string(unl.obs_dim()) + ", labeled " +
                       std::to_string(lab_all.obs_dim()) + ", expert " + std::to_string(expert.obs_dim()));
@@ -95,15 +97,22 @@ int main(int argc, char** argv) {
     const Index n_hold = holdout > 0 && E >= 2 ? std::max<Index>(1, std::min<Index>(E - 1, Index(holdout * double(E) + 0.5))) : 0;
     const auto lab = lab_all.episodes(0, E - n_hold);
     const auto held = n_hold ? lab_all.episodes(E - n_hold, n_hold) : TrajectoryDataset<float>();
+    for (const auto& [set, dir, what] : {std::tuple{&unl, unl_dir, "unlabelled"}, {&lab, lab_dir, "labelled (training part)"},
+                                         {&expert, exp_dir, "expert"}})
+      if (set->num_transitions() == 0)
+        throw DataError(dir + ": the " + what + " data set has no transitions (every episode has a single observation)");
     std::fprintf(stderr, "clam-train: %s on %lld unlabelled / %lld labelled (+%lld held out) / %lld expert transitions\n", cfg.method.c_str(),
                  (long long)unl.num_transitions(), (long long)lab.num_transitions(), (long long)held.num_transitions(),
                  (long long)expert.num_transitions());
+
+    out.begin();
+    cfg.log.csv = out.file("loss.csv");
     MethodData data{&unl, &lab, &expert, n_hold ? &held : nullptr};
     auto trained = train_method(cfg, data);
-    trained.save(out + "/policy.ckpt");
-    if (trained.save_model) trained.save_model(out + "/lam.ckpt");
+    trained.save(out.file("policy.ckpt"));
+    if (trained.save_model) trained.save_model(out.file("lam.ckpt"));
 
-    std::ofstream r(out + "/report.json");
+    std::ofstream r(out.file("report.json"));
     auto score = [&](const char* name, const std::optional<RegressionScore>& s) {
       r << "  \"" << name << "\": ";
       if (s)
@@ -119,13 +128,15 @@ int main(int argc, char** argv) {
       << ",\n  \"policy_steps\": " << cfg.policy_steps << ",\n  \"latent_dim\": " << cfg.sizes.latent_dim << ",\n  \"context\": "
       << cfg.sizes.context << ",\n  \"seed\": " << cfg.seed << "\n}\n";
     r.close();
+    if (!r) throw cli::OutputError("cannot write " + out.file("report.json"));
+    out.commit();
     auto show = [](const char* name, const std::optional<RegressionScore>& s) {
       if (s) std::printf("%-24s R^2 %.4f  MSE %.5g  (%lld transitions)\n", name, s->r2, s->mse, (long long)s->count);
     };
     std::printf("method %s, trained in %.1f s\n", cfg.method.c_str(), trained.report.train_seconds);
     show("held-out labelled", trained.report.holdout_actions);
     show("expert (true actions)", trained.report.expert_actions);
-    std::printf("wrote %s/policy.ckpt%s and %s/report.json\n", out.c_str(), trained.save_model ? ", lam.ckpt" : "", out.c_str());
+    std::printf("wrote %s/policy.ckpt%s, report.json and loss*.csv\n", out.dir().c_str(), trained.save_model ? ", lam.ckpt" : "");
     return 0;
   } catch (const cli::UsageError& e) {
     std::fprintf(stderr, "clam-train: %s\n\n%s", e.what(), kUsage);

@@ -6,3 +6,8 @@ if(TARGET clam_train)
 endif()
 add_test(NAME example_custom_variant
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/custom_variant.sh ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/custom_variant)
+if(TARGET clam_train)
+  add_test(NAME cli_run_output
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run_output.sh $<TARGET_FILE:clam_make_synthetic>
+                   $<TARGET_FILE:clam_train> $<TARGET_FILE:clam_annotate> ${CMAKE_CURRENT_BINARY_DIR}/cli_run_output)
+endif()
