@@ -11,7 +11,7 @@ function(clam_add_test name)
 endfunction()
 
 # Each area keeps its own list; an area's folder holds a CMakeLists.txt calling clam_add_test.
-foreach(area core nn optim io data quant models train control cli robot mujoco install)
+foreach(area core nn optim io data quant models train control cli robot mujoco install fuzz)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
     add_subdirectory(${area})
   endif()

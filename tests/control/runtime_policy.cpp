@@ -17,11 +17,17 @@ using Net = MlpNet<float>;
 using Latent = RuntimePolicy<Net, Net>;
 
 namespace {
-Latent make_policy(std::uint64_t seed, Index chunk = 1) {
+// width 0: controller-sized networks (256 wide); the crafted-file tests load hundreds of files
+// and use narrow ones.
+Latent make_policy(std::uint64_t seed, Index chunk = 1, Index width = 0) {
   MlpSizes s = MlpSizes::controller(11, 3);
   s.chunk = chunk;
+  if (width) {
+    s.policy_hidden = {width, width};
+    s.policy_embedding = width;
+  }
   Network<Net> pol(mlp_policy_config<float>(s, 8), seed);
-  Network<Net> dec(mlp_config<float>(8, {64, 64}, 3, 0.2), seed + 1);
+  Network<Net> dec(mlp_config<float>(8, {width ? width : 64, width ? width : 64}, 3, 0.2), seed + 1);
   Mat<float> obs(11, 50), act(3, 50);
   Rng r(seed);
   fill_normal(obs, r, 2.0, 3.0);
@@ -119,7 +125,7 @@ void expect_refused(const clam_test::CraftedCheckpoint& crafted, const std::stri
 }  // namespace
 
 TEST_CASE("crafted sizes in the metadata (huge, overflowing, zero, negative, not numbers) raise CheckpointError naming the key") {
-  auto p = make_policy(7);
+  auto p = make_policy(7, 1, 16);
   const std::string good = tmp("clam_runtime_policy_craft_good.ckpt"), bad = tmp("clam_runtime_policy_craft.ckpt");
   p.save(good);
   const auto base = clam_test::CraftedCheckpoint::read(good);
@@ -168,7 +174,7 @@ TEST_CASE("crafted sizes in the metadata (huge, overflowing, zero, negative, not
 }
 
 TEST_CASE("NaN or Inf in weights, normalisers, bounds or numeric config values is refused naming the tensor or key") {
-  auto p = make_policy(8);
+  auto p = make_policy(8, 1, 16);
   p.set_action_bounds(Vec<float>::Constant(3, -2.f), Vec<float>::Constant(3, 2.f));
   const std::string good = tmp("clam_runtime_policy_nan_good.ckpt"), bad = tmp("clam_runtime_policy_nan.ckpt");
   p.save(good);
@@ -197,7 +203,7 @@ TEST_CASE("NaN or Inf in weights, normalisers, bounds or numeric config values i
 }
 
 TEST_CASE("a policy checkpoint that loads never acts NaN: random weight changes (NaN, Inf, large) load and act finitely, or are refused") {
-  auto p = make_policy(9, 2);
+  auto p = make_policy(9, 2, 16);
   const std::string good = tmp("clam_runtime_policy_fin_good.ckpt"), bad = tmp("clam_runtime_policy_fin.ckpt");
   p.save(good);
   const auto base = clam_test::CraftedCheckpoint::read(good);

@@ -4,6 +4,7 @@
 // metadata, shapes, byte counts or tensor data and recompute the checksum, as anyone writing such
 // a file by hand could. It does not use clam's own serializer, so a bug there cannot hide here.
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <iterator>
@@ -122,8 +123,10 @@ struct CraftedCheckpoint {
     u64(fnv1a(b.data(), b.size()));
     return b;
   }
+  // Unlinks first: truncating an existing file makes ext4 flush it on close (auto_da_alloc).
   void write(const std::string& path) const {
     const Bytes b = bytes();
+    std::remove(path.c_str());
     std::ofstream f(path, std::ios::binary | std::ios::trunc);
     f.write(reinterpret_cast<const char*>(b.data()), static_cast<std::streamsize>(b.size()));
   }
