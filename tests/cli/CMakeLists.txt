@@ -33,3 +33,8 @@ if(TARGET clam_import AND TARGET clam_train AND CLAM_PYTHON3)
                    --lam-steps 300 --policy-steps 200 --hidden 32 --latent-dim 4 --batch 32)
   set_tests_properties(cli_hdf5_import_train PROPERTIES SKIP_RETURN_CODE 77)
 endif()
+if(TARGET clam_train)
+  add_test(NAME cli_run_output
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run_output.sh $<TARGET_FILE:clam_make_synthetic>
+                   $<TARGET_FILE:clam_train> $<TARGET_FILE:clam_annotate> ${CMAKE_CURRENT_BINARY_DIR}/cli_run_output)
+endif()

@@ -122,7 +122,6 @@ TEST_CASE("gradients: FeedForward and Transformer encoder layers") {
 }
 
 TEST_CASE("gradients: cross-attention, Transformer decoder layers, MemoryStack") {
-  using gradcheck::check_two_inputs;
   {
     Network<MultiHeadAttention<double>> net({.dim = 8, .heads = 2}, 3);
     M x = random_input(8, 12, 40), mem = random_input(8, 18, 41);
@@ -164,16 +163,11 @@ TEST_CASE("gradients: cross-attention, Transformer decoder layers, MemoryStack")
       net.net().backward(x, mem, y, gy, &dx, &dmem, c, ctx);
     };
     auto r = check_two_inputs(net.params(), x, mem, [&](M& y) { net.net().forward(x, mem, y, c, ctx); }, backward);
-    // Backward adds: a second pass without zero_grad doubles the parameter gradients (and the
-    // memory gradient, which is ADDED into).
+    // The memory gradient is ADDED into too: a second backward into the same matrix doubles it.
     M y, gy = random_input(8, 12, 46), dx, dm1, dm2;
     net.net().forward(x, mem, y, c, ctx);
-    net.zero_grad();
     backward(y, gy, dx, dm1);
-    const std::vector<double> g1(net.params().grads(), net.params().grads() + net.params().buffer_size());
     net.net().backward(x, mem, y, gy, &dx, &dm1, c, ctx);
-    for (std::size_t i = 0; i < g1.size(); ++i)
-      r.accumulate_error = std::max(r.accumulate_error, std::abs(net.params().grads()[i] - 2 * g1[i]) / std::max(1.0, std::abs(g1[i])));
     backward(y, gy, dx, dm2);
     r.accumulate_error = std::max(r.accumulate_error, (dm1 - 2 * dm2).cwiseAbs().maxCoeff() / std::max(1.0, dm2.cwiseAbs().maxCoeff()));
     report("MemoryStack<DecoderLayer> x" + std::to_string(count), r);

@@ -10,7 +10,6 @@
 // The nearest-code choice must not flip under the finite-difference step: inputs sit near codes
 // and the test asserts the assignment margin.
 #include <clam/clam.hpp>
-#include <clam/io/network_io.hpp>
 #include <clam/nn/gradient_check.hpp>
 #include <clam/quant/continuous.hpp>
 #include <clam/quant/fsq.hpp>

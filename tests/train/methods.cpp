@@ -182,10 +182,12 @@ TEST_CASE("lam.ckpt: an FSQ model round-trips; unknown or broken metadata is a C
                        CheckpointError);
   CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.obs_dim", "99999999999")), doctest::Contains("lam.config.obs_dim"),
                        CheckpointError);
-  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.fdm.out", "7")), doctest::Contains("FDM"), CheckpointError);
+  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.fdm.out", "7")), doctest::Contains("'lam.fdm."), CheckpointError);
+  CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.obs_dim", "7")), doctest::Contains("inconsistent latent action model"),
+                       CheckpointError);
   // Widths a file cannot back are refused before anything of that size is allocated.
   CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.idm.hidden", "16777216,16777216")),
-                       doctest::Contains("needs 281475"), CheckpointError);
+                       doctest::Contains("lam.idm.0.weight' has shape"), CheckpointError);
   std::filesystem::remove(path);
   std::filesystem::remove(path + ".bad");
 }

@@ -5,9 +5,8 @@
 // model is rebuilt from its checkpoint alone (clam-annotate's lam.ckpt), whichever variant and
 // quantizer it has. Each specialisation lists its fields once, in fields(io, config); the same
 // list writes and reads them (detail::FieldConfigIO).
-#include <cmath>
-#include <cstdio>
-#include <limits>
+#include <charconv>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -22,15 +21,6 @@
 namespace clam {
 
 namespace detail {
-// Largest size, width or count a stored configuration may name: larger values are refused before
-// anything is allocated from them.
-inline constexpr Index kMaxStoredSize = Index(1) << 24;
-
-inline std::string exact_double(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.17g", v);  // round-trips every double
-  return buf;
-}
 inline const char* ffn_activation_name(FfnActivation a) {
   switch (a) {
     case FfnActivation::relu:
@@ -43,13 +33,13 @@ inline const char* ffn_activation_name(FfnActivation a) {
   return "?";
 }
 
-// Writes each field as metadata "<prefix><key>".
+// Writes each field as metadata "<prefix><key>" (numbers in their shortest exact form).
 struct MetaOut {
   Checkpoint& ck;
   std::string prefix;
   void operator()(const char* k, const Index& v) { ck.set_meta(prefix + k, std::to_string(v)); }
   void operator()(const char* k, const std::uint64_t& v) { ck.set_meta(prefix + k, std::to_string(v)); }
-  void operator()(const char* k, const double& v) { ck.set_meta(prefix + k, exact_double(v)); }
+  void operator()(const char* k, const double& v) { ck.set_meta(prefix + k, format_double(v)); }
   void operator()(const char* k, const bool& v) { ck.set_meta(prefix + k, v ? "1" : "0"); }
   void operator()(const char* k, const std::vector<Index>& v) { ck.set_meta(prefix + k, join_ints(v)); }
   void operator()(const char* k, const std::vector<int>& v) { ck.set_meta(prefix + k, join_ints(std::vector<Index>(v.begin(), v.end()))); }
@@ -60,68 +50,35 @@ struct MetaOut {
   }
 };
 
-// Reads each field back, validating it: a missing key, a malformed or out-of-range value is a
-// CheckpointError naming the file and the key.
+// Reads each field back as strictly as config_io.hpp does: a missing key or a malformed value is
+// a CheckpointError naming the file and the key. Sizes are integers in [0, kMaxFileDim] (the
+// constructors then refuse the zeros they cannot take), lists of sizes as split_ints reads them.
 struct MetaIn {
   const Checkpoint& ck;
   std::string prefix;
-  [[noreturn]] void bad(const std::string& key, const std::string& why) const {
-    throw CheckpointError(ck.source() + ": metadata '" + key + "' " + why);
+  void operator()(const char* k, Index& v) const { v = meta_size(ck, prefix + k, 0, kMaxFileDim); }
+  void operator()(const char* k, std::uint64_t& v) const {
+    const std::string& text = ck.meta(prefix + k);
+    const auto r = std::from_chars(text.data(), text.data() + text.size(), v);
+    if (text.empty() || r.ec != std::errc() || r.ptr != text.data() + text.size())
+      throw CheckpointError(ck.source() + ": metadata '" + prefix + k + "' is '" + text + "', expected an unsigned 64-bit integer");
   }
-  const std::string& text(const char* k) const {
-    const std::string key = prefix + k;
-    if (!ck.has_meta(key)) bad(key, "is missing");
-    return ck.meta(key);
-  }
-  std::uint64_t unsigned_value(const char* k, std::uint64_t max) const {
-    const std::string& s = text(k);
-    std::size_t used = 0;
-    unsigned long long v = 0;
-    try {
-      v = std::stoull(s, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    if (s.empty() || used != s.size() || s[0] == '-' || s[0] == '+' || v > max)
-      bad(prefix + k, "is '" + s + "', not a whole number in [0, " + std::to_string(max) + "]");
-    return v;
-  }
-  void operator()(const char* k, Index& v) const { v = static_cast<Index>(unsigned_value(k, kMaxStoredSize)); }
-  void operator()(const char* k, std::uint64_t& v) const { v = unsigned_value(k, std::numeric_limits<std::uint64_t>::max()); }
-  void operator()(const char* k, double& v) const {
-    const std::string& s = text(k);
-    std::size_t used = 0;
-    try {
-      v = std::stod(s, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    if (s.empty() || used != s.size() || !std::isfinite(v)) bad(prefix + k, "is '" + s + "', not a finite number");
-  }
-  void operator()(const char* k, bool& v) const {
-    const std::string& s = text(k);
-    if (s != "0" && s != "1") bad(prefix + k, "is '" + s + "', expected 0 or 1");
-    v = s == "1";
-  }
-  void operator()(const char* k, std::vector<Index>& v) const {
-    v = split_ints(text(k), ck.source() + ": metadata '" + prefix + k + "'");
-    if (v.size() > 1024) bad(prefix + k, "lists " + std::to_string(v.size()) + " values (at most 1024)");
-    for (Index x : v)
-      if (x > kMaxStoredSize) bad(prefix + k, "has " + std::to_string(x) + " (at most " + std::to_string(kMaxStoredSize) + ")");
-  }
+  void operator()(const char* k, double& v) const { v = meta_double(ck, prefix + k); }
+  void operator()(const char* k, bool& v) const { v = meta_bool(ck, prefix + k); }
+  void operator()(const char* k, std::vector<Index>& v) const { v = split_ints(ck.meta(prefix + k), ck.source() + ": metadata '" + prefix + k + "'"); }
   void operator()(const char* k, std::vector<int>& v) const {
     std::vector<Index> w;
     (*this)(k, w);
-    v.assign(w.begin(), w.end());
+    v.assign(w.begin(), w.end());  // each at most kMaxFileDim: fits an int
   }
   void operator()(const char* k, FfnActivation& v) const {
-    const std::string& s = text(k);
+    const std::string& s = ck.meta(prefix + k);
     for (FfnActivation a : {FfnActivation::relu, FfnActivation::gelu, FfnActivation::gelu_tanh})
       if (s == ffn_activation_name(a)) {
         v = a;
         return;
       }
-    bad(prefix + k, "is '" + s + "', expected relu, gelu or gelu_tanh");
+    throw CheckpointError(ck.source() + ": metadata '" + prefix + k + "' is '" + s + "', expected relu, gelu or gelu_tanh");
   }
   template <class IO, class C>
   void nested(const char* k, C& c) const {
@@ -141,8 +98,8 @@ struct FieldConfigIO {
   }
   static C load(const Checkpoint& ck, const std::string& p) {
     MetaIn in{ck, p};
-    if (in.text("type") != Self::type)
-      throw CheckpointError(ck.source() + ": '" + p + "' is of type " + in.text("type") + ", expected " + Self::type);
+    if (ck.meta(p + "type") != Self::type)
+      throw CheckpointError(ck.source() + ": '" + p + "' is of type " + ck.meta(p + "type") + ", expected " + Self::type);
     C c{};
     Self::fields(in, c);
     return c;

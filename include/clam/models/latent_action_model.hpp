@@ -15,7 +15,6 @@
 #include "../core/error.hpp"
 #include "../core/network.hpp"
 #include "../io/checkpoint.hpp"
-#include "../io/network_io.hpp"
 #include "../loss/mse.hpp"
 #include "../quant/quantizer.hpp"
 

@@ -9,7 +9,6 @@
 // (its ConfigIO type: continuous, vq, fsq), lam.config.* (the model's configuration, what the
 // loader builds from), sizes.* (the variant's sizes the method was configured with, a record),
 // denormalize_actions; tensors lam.* (parameters and buffers), obs_norm.*, act_norm.*.
-#include <cstdint>
 #include <memory>
 #include <string>
 
@@ -17,7 +16,6 @@
 #include "../data/trajectory_dataset.hpp"
 #include "../io/checkpoint.hpp"
 #include "../io/model_config_io.hpp"
-#include "../io/network_io.hpp"
 #include "../quant/fsq.hpp"
 #include "lam_variants.hpp"
 #include "methods/common.hpp"
@@ -85,32 +83,29 @@ class LamAnnotator final : public LatentAnnotator {
     an_.save(ck, "act_norm.");
     ck.write(path);
   }
-  // The inverse of save(), for a checkpoint whose variant and quantizer are this type's.
+  // The inverse of save(), for a checkpoint whose variant and quantizer are this type's. Every
+  // stored value is checked (io/config_io.hpp), and the stored tensors against the stored
+  // configuration before the model is built, so the file bounds what is allocated.
   static std::unique_ptr<LatentAnnotator> load(const Checkpoint& ck) {
-    const auto cfg = ConfigIO<Lam>::load(ck, "lam.config.");
-    const Sizes sizes = ConfigIO<Sizes>::load(ck, "sizes.");
-    const std::string denorm = ck.meta("denormalize_actions");
-    if (denorm != "0" && denorm != "1") throw CheckpointError(ck.source() + ": metadata 'denormalize_actions' is '" + denorm + "'");
-    std::shared_ptr<Lam> lam;
     try {
-      // Nothing the size of the stored configuration is allocated unless the file holds that many values.
-      const std::uint64_t need = stored_scalars<typename Lam::IdmNet>(cfg.idm) + stored_scalars<typename Lam::FdmNet>(cfg.fdm) +
-                                 stored_scalars<typename Lam::QuantNet>(cfg.quant) + stored_scalars<typename Lam::DecoderNet>(cfg.decoder);
-      const std::uint64_t have = checkpoint_scalars(ck, "lam.");
-      if (need > have)
-        throw CheckpointError(ck.source() + ": the stored configuration (lam.config.*) needs " + std::to_string(need) +
-                              " parameter values, the file holds " + std::to_string(have));
-      lam = std::make_shared<Lam>(cfg);
+      const auto cfg = ConfigIO<Lam>::load(ck, "lam.config.");
+      const Sizes sizes = ConfigIO<Sizes>::load(ck, "sizes.");
+      const bool denorm = detail::meta_bool(ck, "denormalize_actions");
+      check_network<typename Lam::IdmNet>(ck, "lam.idm.", cfg.idm);
+      check_network<typename Lam::FdmNet>(ck, "lam.fdm.", cfg.fdm);
+      check_network<typename Lam::QuantNet>(ck, "lam.quantizer.", cfg.quant);
+      check_network<typename Lam::DecoderNet>(ck, "lam.decoder.", cfg.decoder);
+      auto lam = std::make_shared<Lam>(cfg);
+      lam->load(ck, "lam.");
+      Normalizer<float> on, an;
+      on.load(ck, "obs_norm.", lam->obs_dim());
+      an.load(ck, "act_norm.", lam->act_dim());
+      return std::make_unique<LamAnnotator>(std::move(lam), sizes, std::move(on), std::move(an), denorm);
     } catch (const CheckpointError&) {
       throw;
     } catch (const Error& e) {
-      throw CheckpointError(ck.source() + ": inconsistent latent action model configuration (" + e.what() + ")");
+      throw CheckpointError(ck.source() + ": inconsistent latent action model (" + e.what() + ")");
     }
-    lam->load(ck, "lam.");
-    Normalizer<float> on, an;
-    on.load(ck, "obs_norm.", lam->obs_dim());
-    an.load(ck, "act_norm.", lam->act_dim());
-    return std::make_unique<LamAnnotator>(std::move(lam), sizes, std::move(on), std::move(an), denorm == "1");
   }
 
  private:
