@@ -48,7 +48,7 @@ if(CLAM_BUILD_TESTS)
     WX_CONTROLLER="$<TARGET_FILE:clam_widowx_controller>" WX_TEST_DIR="${WX_TEST_DIR}")
   add_dependencies(test_widowx_controller clam_widowx_controller)
 
-  set(WX_CASES sim dry_run_sim mismatch signal)
+  set(WX_CASES sim dry_run_sim mismatch signal faults)
   if(TARGET clam_widowx_mujoco)
     # In-process: the MuJoCo arm's kinematics, observation, action convention and limits.
     add_executable(test_widowx_mujoco tests/test_mujoco_widowx.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)

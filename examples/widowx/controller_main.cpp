@@ -69,8 +69,18 @@ options:
   --target x,y,z         report the final end-effector distance to this point (m)
   --gripper-closed RAD   gripper servo angle at closed fingers (serial/sim; default -0.35)
   --gripper-open RAD     gripper servo angle at open fingers (serial/sim; default 1.25)
+  --bus-timeout-ms MS    serial/sim: wait for each status packet (default 20 on serial, 40 on sim)
+  --bus-retries N        serial/sim: extra attempts of a failed bus transaction (default 3)
+  --max-bus-errors N     serial/sim: ticks in a row that may fail with a bus error (bad or missing
+                         replies after all retries) before the run stops; such a tick sends nothing
+                         (default 3; 0 = stop at the first). See docs/widowx.md, "Bus errors".
   --print-every N        progress line every N ticks (default: once per second)
   --log-goals FILE       write every joint goal sent (CSV; on sim: as received by the servos)
+  --sim-fault LIST       sim backend: inject faults into the simulated servos during the run, to
+                         rehearse the driver's reactions; comma-separated KIND[:ARG][@SECONDS]
+                         (seconds after the first tick, default 0): limp:ID (goes limp and is
+                         pushed), silent:ID, torque-off:ID, corrupt:P (each reply corrupted with
+                         probability P), stall:MS (the line dead for MS ms), disconnect
   --quiet                only errors and the final summary
 )";
 
@@ -140,7 +150,8 @@ class Backend {
   virtual void park(const Joints6& q) = 0;
   /// Torque off (idempotent, best effort); returns a line for the log.
   virtual std::string torque_off() = 0;
-  virtual void after_tick() {}
+  /// Called after every tick, `elapsed_s` after the first one started.
+  virtual void after_tick(double /*elapsed_s*/) {}
   virtual std::string describe() const = 0;
   virtual std::vector<GoalRow> goal_rows() const = 0;
   virtual std::string summary() const { return ""; }
@@ -159,19 +170,62 @@ WidowXConfig driver_config(const cli::Options& opt, double rate, const Joints6& 
                                                                   std::chrono::milliseconds(std::llround(3000.0 / rate)));
   c.gripper.closed_rad = opt.real("gripper-closed", c.gripper.closed_rad, -pi, pi);
   c.gripper.open_rad = opt.real("gripper-open", c.gripper.open_rad, -pi, pi);
-  if (sim) {  // a pty on a shared machine: generous time-outs, as in the driver's tests
-    c.bus.timeout = std::chrono::milliseconds(40);
-    c.bus.retries = 3;
-    c.bus.quiet_time = std::chrono::milliseconds(3);
-  }
+  // A pty on a shared machine gets a generous time-out, as in the driver's tests.
+  c.bus.timeout = std::chrono::milliseconds(opt.integer("bus-timeout-ms", sim ? 40 : 20, 1, 1000));
+  c.bus.retries = static_cast<int>(opt.integer("bus-retries", 3, 0, 20));
+  if (sim) c.bus.quiet_time = std::chrono::milliseconds(3);
   return c;
+}
+
+/// A fault for the simulated servo bus (--sim-fault), applied once `at_s` seconds into the run.
+struct SimFault {
+  std::string kind;
+  double arg = 0;
+  double at_s = 0;
+  bool done = false;
+};
+
+std::vector<SimFault> parse_sim_faults(const std::string& list) {
+  std::vector<SimFault> out;
+  std::size_t p = 0;
+  while (p < list.size()) {
+    const auto q = list.find(',', p);
+    std::string item = list.substr(p, q == std::string::npos ? std::string::npos : q - p);
+    p = q == std::string::npos ? list.size() : q + 1;
+    SimFault f;
+    auto number = [&](const std::string& text, const char* what) {
+      char* end = nullptr;
+      const double x = std::strtod(text.c_str(), &end);
+      if (text.empty() || *end || !std::isfinite(x) || x < 0)
+        throw cli::UsageError("--sim-fault '" + item + "': " + what + " '" + text + "' is not a non-negative number");
+      return x;
+    };
+    std::string spec = item;
+    if (const auto at = spec.find('@'); at != std::string::npos) {
+      f.at_s = number(spec.substr(at + 1), "time");
+      spec = spec.substr(0, at);
+    }
+    const auto colon = spec.find(':');
+    f.kind = spec.substr(0, colon);
+    const bool needs_id = f.kind == "limp" || f.kind == "silent" || f.kind == "torque-off";
+    const bool needs_arg = needs_id || f.kind == "corrupt" || f.kind == "stall";
+    if (!needs_arg && f.kind != "disconnect")
+      throw cli::UsageError("--sim-fault '" + item + "': unknown kind '" + f.kind + "' (limp, silent, torque-off, corrupt, stall, disconnect)");
+    if (needs_arg != (colon != std::string::npos)) throw cli::UsageError("--sim-fault '" + item + "': " + f.kind + (needs_arg ? " needs" : " takes no") + " :ARG");
+    if (needs_arg) f.arg = number(spec.substr(colon + 1), "argument");
+    if (needs_id && (f.arg != std::floor(f.arg) || f.arg < 1 || f.arg > 9))
+      throw cli::UsageError("--sim-fault '" + item + "': servo ID must be 1..9");
+    if (f.kind == "corrupt" && f.arg > 1) throw cli::UsageError("--sim-fault '" + item + "': probability must be in [0, 1]");
+    out.push_back(f);
+  }
+  return out;
 }
 
 /// The real driver, on a real serial port or on the simulated servo bus.
 class DriverBackend final : public Backend {
  public:
-  DriverBackend(std::unique_ptr<SimServoBus> sim, std::unique_ptr<Transport> port, WidowXConfig cfg)
-      : sim_(std::move(sim)), arm_(std::make_unique<WidowX>(std::move(port), std::move(cfg))) {}
+  DriverBackend(std::unique_ptr<SimServoBus> sim, std::unique_ptr<Transport> port, WidowXConfig cfg, std::vector<SimFault> faults = {})
+      : sim_(std::move(sim)), arm_(std::make_unique<WidowX>(std::move(port), std::move(cfg))), faults_(std::move(faults)) {}
 
   RobotInterface& robot() override { return *arm_; }
   ArmCommand preview(const Action& a) override { return widowx::preview_action(*arm_, a); }
@@ -180,21 +234,27 @@ class DriverBackend final : public Backend {
   }
   void park(const Joints6& q) override { arm_->move_to_joints(q); }
   std::string torque_off() override {
+    std::string line;
     try {
-      arm_->disable_torque();  // verified: every servo reads Torque Enable = 0
+      arm_->disable_torque();  // broadcast first, then verified: every servo reads Torque Enable = 0
+      line = "torque off on all 9 servos (Torque Enable read back)";
+    } catch (const TorqueOffError& e) {
+      line = e.what();  // sent but not verified on some servos, or not sent at all (the port failed)
     } catch (const std::exception& e) {
-      return std::string("torque off could not be verified (") + e.what() + "); the driver's destructor retries";
+      line = std::string("torque off failed: ") + e.what();
     }
-    if (sim_) {
-      int on = 0;
-      for (std::uint8_t id : wx250s_all_ids) on += sim_->state(id).torque ? 1 : 0;
-      return on == 0 ? "torque off on all 9 servos (read back from the simulated servos)"
-                     : "torque still on at " + std::to_string(on) + " simulated servos";
-    }
-    return "torque off on all 9 servos (Torque Enable read back)";
+    if (!sim_) return line;
+    int on = 0;
+    for (std::uint8_t id : wx250s_all_ids) on += sim_->state(id).torque ? 1 : 0;
+    const std::string readback = on == 0 ? "torque off on all 9 servos (read back from the simulated servos)"
+                                         : "torque still on at " + std::to_string(on) + " simulated servos";
+    return line.rfind("torque off on all 9", 0) == 0 ? readback : line + "\n" + readback;
   }
-  void after_tick() override {
+  void after_tick(double elapsed_s) override {
     if (!sim_) return;
+    for (SimFault& f : faults_)
+      if (!f.done && elapsed_s >= f.at_s) inject(f);
+    if (disconnected_) return;
     for (std::uint8_t id : wx250s_all_ids)
       if (sim_->state(id).torque) {
         ++torque_on_ticks_;
@@ -202,7 +262,42 @@ class DriverBackend final : public Backend {
       }
   }
   std::string describe() const override {
-    return sim_ ? "simulated servo bus on " + sim_->device_path() + " (real SerialPort and WidowX driver)" : "WidowX on the serial bus";
+    std::string d = sim_ ? "simulated servo bus on " + sim_->device_path() + " (real SerialPort and WidowX driver)" : "WidowX on the serial bus";
+    for (const std::string& n : arm_->limits().narrowed) d += "\n  servo limit narrower than the model: " + n;
+    return d;
+  }
+  void inject(SimFault& f) {
+    f.done = true;
+    const auto id = static_cast<std::uint8_t>(f.arg);
+    std::printf("sim fault: %s", f.kind.c_str());
+    if (f.kind == "limp") {
+      for (const auto& j : wx250s_arm_joints)
+        if (j.id == id || j.shadow_id == id) {
+          for (int s : {static_cast<int>(j.id), j.shadow_id})
+            if (s > 0) {
+              sim_->set_limp(static_cast<std::uint8_t>(s), true);
+              sim_->push(static_cast<std::uint8_t>(s), 1.0);
+            }
+        }
+      if (id == wx250s_gripper_joint.id) sim_->set_limp(id, true);
+    } else if (f.kind == "silent") {
+      sim_->set_unresponsive(id, true);
+    } else if (f.kind == "torque-off") {
+      sim_->force_torque_off(id);
+    } else if (f.kind == "corrupt") {
+      RandomFaults rf;
+      rf.corrupt = f.arg;
+      rf.seed = 7;
+      sim_->set_random_faults(rf);
+    } else if (f.kind == "stall") {
+      sim_->stall(std::chrono::milliseconds(std::llround(f.arg)));
+    } else if (f.kind == "disconnect") {
+      sim_->disconnect();
+      disconnected_ = true;
+    }
+    if (f.kind != "disconnect") std::printf(" %g", f.arg);
+    std::printf("\n");
+    std::fflush(stdout);
   }
   std::vector<GoalRow> goal_rows() const override {
     if (!sim_) return rows_;
@@ -253,6 +348,8 @@ class DriverBackend final : public Backend {
   std::vector<GoalRow> rows_;
   Clock::time_point t0_ = Clock::now();
   long long torque_on_ticks_ = 0;
+  std::vector<SimFault> faults_;
+  bool disconnected_ = false;
 };
 
 #ifdef CLAM_WIDOWX_HAVE_MUJOCO
@@ -342,7 +439,7 @@ std::string describe_action(const Action& a) {
 
 int run(int argc, char** argv) {
   cli::Options opt({"policy", "backend", "device", "baud", "rate", "steps", "seconds", "home", "park", "target", "gripper-closed",
-                    "gripper-open", "print-every", "log-goals"},
+                    "gripper-open", "print-every", "log-goals", "sim-fault", "bus-timeout-ms", "bus-retries", "max-bus-errors"},
                    {"dry-run", "quiet", "help"});
   opt.parse(argc, argv);
   if (opt.has("help")) {
@@ -355,6 +452,11 @@ int run(int argc, char** argv) {
     throw cli::UsageError("--backend: '" + backend_name + "' is not one of sim, mujoco, serial");
   if (backend_name != "serial" && (opt.has("device") || opt.has("baud")))
     throw cli::UsageError("--device / --baud apply to --backend serial only");
+  if (backend_name != "sim" && opt.has("sim-fault")) throw cli::UsageError("--sim-fault applies to --backend sim only");
+  if (backend_name == "mujoco" && (opt.has("bus-timeout-ms") || opt.has("bus-retries") || opt.has("max-bus-errors")))
+    throw cli::UsageError("--bus-timeout-ms / --bus-retries / --max-bus-errors apply to the sim and serial backends");
+  const long long max_bus_errors = opt.integer("max-bus-errors", 3, 0, 1000);
+  const std::vector<SimFault> sim_faults = parse_sim_faults(opt.str("sim-fault"));
   const double rate = opt.real("rate", 5.0, 0.1, backend_name == "serial" ? 50.0 : 200.0);
   const long long max_steps = opt.integer("steps", 0, 1, 1'000'000'000);
   const double max_seconds = opt.real("seconds", 0.0, 1e-3, 1e7);
@@ -388,7 +490,7 @@ int run(int argc, char** argv) {
     for (int i = 0; i < 6; ++i) start[static_cast<std::size_t>(i)] = home[i] + offset[i];
     auto sim = std::make_unique<SimServoBus>(SimServoBus::wx250s_servos(start, 0.0));
     auto port = std::make_unique<SerialPort>(SerialPortOptions{sim->device_path(), 1'000'000});
-    backend = std::make_unique<DriverBackend>(std::move(sim), std::move(port), driver_config(opt, rate, home, true));
+    backend = std::make_unique<DriverBackend>(std::move(sim), std::move(port), driver_config(opt, rate, home, true), sim_faults);
   } else if (backend_name == "serial") {
     SerialPortOptions so;
     so.device = opt.str("device", "/dev/ttyUSB0");
@@ -423,6 +525,7 @@ int run(int argc, char** argv) {
   });
   Observation obs;
   Clock::time_point t_start;
+  long long bad_in_row = 0, skipped_ticks = 0;
   try {
     // 3. Home (not in a dry run: reset() turns torque on and moves).
     if (ShutdownSignalGuard::requested()) throw std::runtime_error("stopped before reset");
@@ -445,24 +548,39 @@ int run(int argc, char** argv) {
     for (long long tick = 1;; ++tick) {
       if (ShutdownSignalGuard::requested()) break;
       const auto t0 = Clock::now();
-      obs = robot.observe();
-      const Eigen::VectorXd ov = obs.to_vector();
-      for (std::size_t i = 0; i < o.size(); ++i) o[i] = static_cast<float>(ov[static_cast<Eigen::Index>(i)]);
-      const auto ta = Clock::now();
-      policy->act(o, a);
-      const double act_ms = ms(Clock::now() - ta);
       Action action;
-      for (int i = 0; i < action_dim; ++i) action[i] = a[static_cast<std::size_t>(i)];
-      if (dry) {
-        const ArmCommand c = backend->preview(action);
-        if (!quiet)
-          std::printf("tick %lld: action %s -> would send goal %s rad, gripper %.3f; limits: %s\n", tick, describe_action(action).c_str(),
-                      format_values(c.goal).c_str(), c.gripper, c.limits().c_str());
-      } else {
-        robot.apply_action(action);
-        backend->record_sent();
+      double act_ms = 0;
+      try {
+        obs = robot.observe();
+        const Eigen::VectorXd ov = obs.to_vector();
+        for (std::size_t i = 0; i < o.size(); ++i) o[i] = static_cast<float>(ov[static_cast<Eigen::Index>(i)]);
+        const auto ta = Clock::now();
+        policy->act(o, a);
+        act_ms = ms(Clock::now() - ta);
+        for (int i = 0; i < action_dim; ++i) action[i] = a[static_cast<std::size_t>(i)];
+        if (dry) {
+          const ArmCommand c = backend->preview(action);
+          if (!quiet)
+            std::printf("tick %lld: action %s -> would send goal %s rad, gripper %.3f; limits: %s\n", tick, describe_action(action).c_str(),
+                        format_values(c.goal).c_str(), c.gripper, c.limits().c_str());
+        } else {
+          robot.apply_action(action);
+          backend->record_sent();
+        }
+        bad_in_row = 0;
+      } catch (const std::exception& e) {
+        // Bad or missing replies after all of the bus's retries: ride out up to --max-bus-errors
+        // such ticks in a row (nothing more is sent this tick; the arm keeps its last goal, at most
+        // one step away). Anything else, or one more, ends the run.
+        if (!is_transient_bus_error(e) || ShutdownSignalGuard::requested() || ++bad_in_row > max_bus_errors) throw;
+        ++skipped_ticks;
+        if (skipped_ticks <= 10)
+          std::printf("bus error on tick %lld, skipped (%lld of %lld allowed in a row): %s\n", tick, bad_in_row, max_bus_errors, e.what());
+        std::fflush(stdout);
+        loop.wait();
+        continue;
       }
-      backend->after_tick();
+      backend->after_tick(std::chrono::duration<double>(Clock::now() - t_start).count());
       stats.add(ms(Clock::now() - t0), act_ms);
       const double elapsed = std::chrono::duration<double>(Clock::now() - t_start).count();
       if (!quiet && !dry && tick % print_every == 0)
@@ -476,7 +594,11 @@ int run(int argc, char** argv) {
       loop.wait();
     }
     stopped_by_signal = ShutdownSignalGuard::requested();
-    obs = robot.observe();  // where the last action left the arm (for the summary)
+    try {
+      obs = robot.observe();  // where the last action left the arm (for the summary)
+    } catch (const std::exception& e) {
+      if (!is_transient_bus_error(e)) throw;  // a bus error here only costs the summary its last reading
+    }
     if (park && !dry && !stopped_by_signal) {
       std::printf("park: moving to %s rad\n", format_values(*park, "%.3f").c_str());
       backend->park(*park);
@@ -508,6 +630,7 @@ int run(int argc, char** argv) {
                   d < widowx::demo::reach_radius ? "within" : "not within", widowx::demo::reach_radius);
     }
   }
+  if (skipped_ticks > 0) std::printf("bus errors: %lld tick(s) skipped\n", skipped_ticks);
   const std::string s = backend->summary();
   if (!s.empty()) std::printf("%s\n", s.c_str());
   if (!log_path.empty()) {

@@ -114,6 +114,26 @@ TEST_CASE("bus: a missing servo times out after the configured retries, naming i
   CHECK(s.bus.stats().retries == 2);
 }
 
+TEST_CASE("bus: a servo missing from a Sync Read is a time-out naming it, not a reply from the next ID") {
+  SimBus s(1);
+  s.sim.set_unresponsive(4, true);
+  const std::vector<std::uint8_t> ids = {1, 2, 3, 4, 5, 6};
+  try {
+    s.bus.sync_read(reg::present_position.address, 4, ids);
+    FAIL("a Sync Read with a silent servo succeeded");
+  } catch (const TimeoutError& e) {
+    CHECK(e.id() == 4);
+    CHECK(contains(e.what(), "servo ID 4"));
+    CHECK(contains(e.what(), "Sync Read"));
+  } catch (const ProtocolError& e) {
+    FAIL("wrong error for a silent servo: " << std::string(e.what()));
+  }
+  CHECK(s.bus.stats().unexpected_ids == 0);
+  // The same for a Bulk Read.
+  const std::vector<BulkReadItem> items = {{2, reg::led.address, 1}, {4, reg::led.address, 1}, {6, reg::led.address, 1}};
+  CHECK_THROWS_AS(s.bus.bulk_read(items), TimeoutError);
+}
+
 TEST_CASE("bus: registers, signed values, and servo-side refusals") {
   SimBus s;
   s.bus.write(1, reg::led, 1);

@@ -84,6 +84,23 @@ TEST_CASE("JointLimiter: step bound keeps the direction") {
   CHECK(L.step(prev, small) == small);
 }
 
+TEST_CASE("JointLimiter: per-joint step bounds (a slower servo) scale the whole move, direction kept") {
+  auto L = make_limiter(LimitPolicy::clamp);
+  Eigen::VectorXd bounds(3);
+  bounds << 0.2, 0.05, 1.0;  // the last is capped at max_step 0.2
+  L.set_step_bounds(bounds);
+  CHECK(L.step_bounds()[2] == doctest::Approx(0.2));
+  Eigen::VectorXd prev = Eigen::VectorXd::Zero(3), goal(3);
+  goal << 0.4, -0.2, 0.1;
+  const Eigen::VectorXd s = L.step(prev, goal);
+  CHECK(std::abs(s[1]) == doctest::Approx(0.05));  // joint b limits the move to a quarter
+  CHECK(s[0] == doctest::Approx(0.1));
+  CHECK(s[2] == doctest::Approx(0.025));
+  CHECK(L.step(prev, goal, 0.01).cwiseAbs().maxCoeff() == doctest::Approx(0.01));
+  CHECK_THROWS_AS(L.set_step_bounds(Eigen::VectorXd::Zero(3)), std::invalid_argument);
+  CHECK_THROWS_AS(L.set_step_bounds(Eigen::VectorXd::Ones(2)), std::invalid_argument);
+}
+
 TEST_CASE("WorkspaceLimits") {
   WorkspaceLimits w;
   CHECK(w.contains({0.458325, 0.0, 0.36065}));  // home

@@ -269,3 +269,74 @@ TEST_CASE("signal: SIGTERM mid-run stops the loop and leaves every servo with to
   CHECK(has(out, "stopped by SIGTERM"));
   CHECK(has(out, "torque off on all 9 servos (read back from the simulated servos)"));
 }
+
+// ---- faults injected into the simulated servos mid-run (--sim-fault) ------------------------------
+
+TEST_CASE("faults: a joint going limp mid-run ends the run with exit 1 naming the joint; torque off on all nine") {
+  const Run r = run({"--policy", policy(), "--backend", "sim", "--rate", "20", "--seconds", "6", "--sim-fault", "limp:7@0.3"}, "fault-limp");
+  INFO(r.out);
+  CHECK(r.rc == 1);
+  CHECK(has(r.out, "sim fault: limp 7"));
+  CHECK(has(r.out, "wrist_angle"));
+  CHECK(has(r.out, "not following"));
+  CHECK(has(r.out, "torque off on all 9 servos (read back from the simulated servos)"));
+}
+
+// The bus-error budget: a 100 ms stall at the serial backend's time-outs (20 ms, 3 retries) is ridden out;
+// a 400 ms stall, longer than any one transaction's retries, makes ticks fail: skipped within the budget,
+// the end of the run without one.
+TEST_CASE("faults: stalls of the line are ridden out by the bus-error budget, and end the run without one") {
+  const std::vector<std::string> common = {"--policy", policy(), "--backend", "sim", "--rate", "50", "--steps", "40", "--bus-timeout-ms", "20"};
+  auto with = [&](std::vector<std::string> extra) {
+    std::vector<std::string> args = common;
+    args.insert(args.end(), extra.begin(), extra.end());
+    return args;
+  };
+  const Run short_stall = run(with({"--sim-fault", "stall:100@0.2"}), "fault-stall-100");
+  INFO(short_stall.out);
+  CHECK(short_stall.rc == 0);
+  const Run skipped = run(with({"--bus-retries", "2", "--max-bus-errors", "20", "--sim-fault", "stall:400@0.2"}), "fault-stall-400");
+  INFO(skipped.out);
+  CHECK(skipped.rc == 0);
+  CHECK(has(skipped.out, "bus error on tick"));
+  CHECK(has(skipped.out, "tick(s) skipped"));
+  const Run stopped = run(with({"--bus-retries", "2", "--max-bus-errors", "0", "--sim-fault", "stall:400@0.2"}), "fault-stall-400-nobudget");
+  INFO(stopped.out);
+  CHECK(stopped.rc == 1);
+  CHECK(has(stopped.out, "no status packet"));
+}
+
+TEST_CASE("faults: 1 % corrupted replies do not end a run") {
+  const Run r = run({"--policy", policy(), "--backend", "sim", "--rate", "50", "--steps", "60", "--sim-fault", "corrupt:0.01"}, "fault-corrupt");
+  INFO(r.out);
+  CHECK(r.rc == 0);
+  CHECK(has(r.out, "done: 60 ticks"));
+}
+
+TEST_CASE("faults: a silent gripper ends the run naming it; torque off is still sent to every servo first") {
+  const Run r = run({"--policy", policy(), "--backend", "sim", "--rate", "20", "--seconds", "6", "--sim-fault", "silent:9@0.3"}, "fault-silent");
+  INFO(r.out);
+  CHECK(r.rc == 1);
+  CHECK(has(r.out, "servo ID 9 (gripper)"));
+  CHECK(has(r.out, "torque off was sent"));
+  CHECK(has(r.out, "torque still on at 1 simulated servos"));  // the unplugged gripper itself
+}
+
+TEST_CASE("faults: a vanished bus says torque off could not be sent, never that it could not be verified") {
+  const Run r = run({"--policy", policy(), "--backend", "sim", "--rate", "20", "--seconds", "6", "--sim-fault", "disconnect@0.3"}, "fault-gone");
+  INFO(r.out);
+  CHECK(r.rc == 1);
+  CHECK(has(r.out, "torque off could not be sent"));
+  CHECK_FALSE(has(r.out, "could not be verified"));
+}
+
+TEST_CASE("faults: malformed --sim-fault lists are usage errors naming the item") {
+  const Run a = run({"--policy", policy(), "--backend", "sim", "--sim-fault", "melt:3"}, "fault-usage-kind");
+  CHECK(a.rc == 2);
+  CHECK(has(a.out, "unknown kind 'melt'"));
+  const Run b = run({"--policy", policy(), "--backend", "sim", "--sim-fault", "limp:12@1"}, "fault-usage-id");
+  CHECK(b.rc == 2);
+  CHECK(has(b.out, "servo ID must be 1..9"));
+  const Run c = run({"--policy", policy(), "--backend", "mujoco", "--sim-fault", "stall:5"}, "fault-usage-backend");
+  CHECK(c.rc == 2);
+}

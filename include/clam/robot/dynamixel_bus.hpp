@@ -27,6 +27,11 @@
 
 namespace clam::robot {
 
+/// Transient-error budget of one transaction: it survives up to `retries` bad replies in a row
+/// (corrupt, missing, truncated, from the wrong ID), or a dead line for about
+/// (retries + 1) x timeout + retries x quiet_time (66 ms with timeout 20 ms, 2 retries). What is
+/// left after that is thrown as a ProtocolError; the caller decides how many of those to ride out
+/// (clam-widowx-controller: --max-bus-errors failed ticks in a row, docs/widowx.md).
 struct BusOptions {
   /// How long to wait for each status packet. At 1 Mbps a reply takes well under 1 ms; the rest is
   /// USB latency (1 ms with low_latency, 16 ms without) and the servo's Return Delay Time.
@@ -232,8 +237,9 @@ class DynamixelBus {
       send(pkt);
       std::vector<std::vector<std::uint8_t>> out;
       out.reserve(ids.size());
-      for (std::uint8_t id : ids) {
-        StatusPacket s = receive_status(id, what);
+      for (std::size_t k = 0; k < ids.size(); ++k) {
+        const std::uint8_t id = ids[k];
+        StatusPacket s = receive_status(id, what, ids.subspan(k + 1));
         if (s.params.size() != length)
           throw MalformedPacketError("servo ID " + std::to_string(id) + " answered the " + what + " with " +
                                      std::to_string(s.params.size()) + " data bytes");
@@ -272,8 +278,11 @@ class DynamixelBus {
     return transact("Bulk Read", [&] {
       send(pkt);
       std::vector<std::vector<std::uint8_t>> out;
-      for (const auto& it : items) {
-        StatusPacket s = receive_status(it.id, "Bulk Read");
+      std::vector<std::uint8_t> order;
+      for (const auto& it : items) order.push_back(it.id);
+      for (std::size_t k = 0; k < items.size(); ++k) {
+        const auto& it = items[k];
+        StatusPacket s = receive_status(it.id, "Bulk Read", std::span<const std::uint8_t>(order).subspan(k + 1));
         if (s.params.size() != it.length)
           throw MalformedPacketError("servo ID " + std::to_string(it.id) + " answered a Bulk Read of " +
                                      std::to_string(it.length) + " bytes with " + std::to_string(s.params.size()));
@@ -349,7 +358,10 @@ class DynamixelBus {
     if (std::find(alerted_.begin(), alerted_.end(), id) == alerted_.end()) alerted_.push_back(id);
   }
 
-  StatusPacket receive_status(std::uint8_t expected_id, const std::string& what) {
+  /// The next status packet, which must come from `expected_id`. In a Sync / Bulk Read the servos
+  /// answer in list order: a reply from one of `later_ids` means `expected_id` never answered, which
+  /// is a time-out of that servo (naming it), not a wrong-ID reply.
+  StatusPacket receive_status(std::uint8_t expected_id, const std::string& what, std::span<const std::uint8_t> later_ids = {}) {
     const auto start = clock::now();
     const auto deadline = start + opt_.timeout;
     std::size_t bytes_seen = 0;
@@ -380,6 +392,12 @@ class DynamixelBus {
           throw;
         }
         if (s.id != expected_id) {
+          if (std::find(later_ids.begin(), later_ids.end(), s.id) != later_ids.end()) {
+            ++stats_.timeouts;
+            throw TimeoutError(expected_id, std::chrono::duration<double, std::milli>(clock::now() - start).count(), bytes_seen,
+                               what + " (servo ID " + std::to_string(s.id) + ", next in the list, answered first: ID " +
+                                   std::to_string(expected_id) + " did not answer)");
+          }
           ++stats_.unexpected_ids;
           throw UnexpectedIdError(expected_id, s.id);
         }

@@ -10,6 +10,8 @@
 #include <stdexcept>
 #include <string>
 #include <system_error>
+#include <utility>
+#include <vector>
 
 namespace clam::robot {
 
@@ -176,5 +178,27 @@ class RobotFault : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+/// Torque off did not complete: either the broadcast could not be sent at all (sent() false: the
+/// port failed), or it was sent but some servos could not be verified (no answer) or still read
+/// torque on (ids() lists them).
+class TorqueOffError : public std::runtime_error {
+ public:
+  TorqueOffError(bool sent, std::vector<std::uint8_t> ids, const std::string& what)
+      : std::runtime_error(what), sent_(sent), ids_(std::move(ids)) {}
+  bool sent() const noexcept { return sent_; }
+  const std::vector<std::uint8_t>& ids() const noexcept { return ids_; }
+
+ private:
+  bool sent_;
+  std::vector<std::uint8_t> ids_;
+};
+
+/// Whether a failed bus call is worth riding out: bad or missing replies are (the line may be
+/// noisy for a moment); a servo refusing an instruction, a failed port or a safety rule is not.
+inline bool is_transient_bus_error(const std::exception& e) noexcept {
+  if (const auto* s = dynamic_cast<const ServoError*>(&e)) return s->error_number() == static_cast<std::uint8_t>(StatusError::crc_error);
+  return dynamic_cast<const ProtocolError*>(&e) != nullptr;
+}
 
 }  // namespace clam::robot

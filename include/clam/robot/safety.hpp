@@ -102,6 +102,16 @@ struct SafetyConfig {
   FaultAction on_shutdown_signal = FaultAction::disable_torque;
   /// Shadow servo and its primary must agree within this (rad), else hardware error handling.
   double shadow_tolerance = 0.10;
+  /// While torque is on, every joint is checked on every state read (each command and the monitor's
+  /// health poll): a joint further than this from its goal for `following_error_checks` reads in a
+  /// row is not following (limp, blocked, pushed). Above max_tracking_error, which bounds how far a
+  /// goal may lead.
+  double max_following_error = 0.45;  // rad
+  int following_error_checks = 3;
+  /// A joint measured beyond its limits by more than this (rad) is a fault.
+  double limit_tolerance = 0.05;
+  /// Reaction to a joint fault (beyond limits, not following, torque found off).
+  FaultAction on_joint_fault = FaultAction::disable_torque;
 };
 
 /// Joint limits with names, a safety margin, and a per-command step bound.
@@ -111,7 +121,7 @@ class JointLimiter {
   JointLimiter(std::vector<std::string> names, Eigen::VectorXd lower, Eigen::VectorXd upper, double margin,
                double max_step, LimitPolicy policy)
       : names_(std::move(names)), lower_(lower.array() + margin), upper_(upper.array() - margin),
-        max_step_(max_step), policy_(policy) {
+        max_step_(max_step), step_bounds_(Eigen::VectorXd::Constant(lower.size(), max_step)), policy_(policy) {
     if (lower_.size() != upper_.size() || static_cast<std::size_t>(lower_.size()) != names_.size())
       throw std::invalid_argument("JointLimiter: names, lower and upper limits differ in size");
     for (Eigen::Index i = 0; i < lower_.size(); ++i)
@@ -149,16 +159,32 @@ class JointLimiter {
   Eigen::VectorXd step(const Eigen::VectorXd& previous, const Eigen::VectorXd& goal) const {
     return step(previous, goal, max_step_);
   }
-  /// Same with a smaller bound (streamed moves); never larger than max_step().
+  /// Same with a smaller bound (streamed moves); never larger than any joint's step bound.
   Eigen::VectorXd step(const Eigen::VectorXd& previous, const Eigen::VectorXd& goal, double bound) const {
     check_shape(previous);
     check_shape(goal);
-    bound = std::min(bound, max_step_);
     const Eigen::VectorXd d = goal - previous;
-    const double m = d.cwiseAbs().maxCoeff();
-    if (m <= bound) return goal;
-    return previous + d * (bound / m);
+    double scale = 1.0;  // the largest fraction of the move that keeps every joint within its bound
+    for (Eigen::Index i = 0; i < d.size(); ++i) {
+      const double b = std::min(bound, step_bounds_[i]);
+      if (std::abs(d[i]) > b) scale = std::min(scale, b / std::abs(d[i]));
+    }
+    if (scale >= 1.0) return goal;
+    return previous + d * scale;
   }
+
+  /// Per-joint step bounds (rad per command), each capped at max_step(): a joint whose servo is
+  /// slower gets a smaller one. The joints still move together, scaled by the tightest bound.
+  void set_step_bounds(const Eigen::VectorXd& bounds) {
+    if (bounds.size() != lower_.size())
+      throw std::invalid_argument("JointLimiter: " + std::to_string(bounds.size()) + " step bounds for " + std::to_string(lower_.size()) + " joints");
+    for (Eigen::Index i = 0; i < bounds.size(); ++i)
+      if (!(bounds[i] > 0))
+        throw std::invalid_argument("JointLimiter: step bound of joint " + names_[static_cast<std::size_t>(i)] + " must be > 0, got " +
+                                    std::to_string(bounds[i]));
+    step_bounds_ = bounds.cwiseMin(max_step_);
+  }
+  const Eigen::VectorXd& step_bounds() const noexcept { return step_bounds_; }
 
   /// limit() then step(): the goal to send this command.
   Eigen::VectorXd filter(const Eigen::VectorXd& previous, const Eigen::VectorXd& proposed) const {
@@ -185,6 +211,7 @@ class JointLimiter {
   std::vector<std::string> names_;
   Eigen::VectorXd lower_, upper_;
   double max_step_ = 0.1;
+  Eigen::VectorXd step_bounds_;
   LimitPolicy policy_ = LimitPolicy::clamp;
 };
 

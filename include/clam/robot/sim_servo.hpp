@@ -33,6 +33,14 @@ struct SimServoConfig {
   double max_speed_rad_s = 4.8;  // roughly the no-load speed of an XM430-W350 at 12 V
   /// Hard stops (ticks) the horn cannot pass, e.g. the gripper's fingers; none for a free joint.
   std::optional<std::pair<std::int32_t, std::int32_t>> mechanical_stops;
+  /// EEPROM limit registers as configured on this servo (factory values by default). A servo set
+  /// narrower than the arm's model refuses goals beyond them (Data Limit Error) and moves no faster
+  /// than its Velocity Limit.
+  std::int32_t min_position_limit = 0;     // Min Position Limit (52), ticks
+  std::int32_t max_position_limit = 4095;  // Max Position Limit (48), ticks
+  std::uint32_t velocity_limit = 200;      // Velocity Limit (44), 0.229 rpm units
+  std::uint32_t pwm_limit = 885;           // PWM Limit (36), 885 = 100 %
+  std::uint32_t current_limit = 1193;      // Current Limit (38), 2.69 mA units (XM430 only)
 };
 
 class SimServo {
@@ -84,6 +92,25 @@ class SimServo {
     advance(now);
     pos_ = ticks;
     traj_.reset();
+    update_present();
+  }
+
+  /// A limp servo (broken gear, motor power lost) still answers and still reads Torque Enable = 1,
+  /// but its horn no longer follows the goal.
+  void set_limp(bool limp, clock::time_point now) {
+    advance(now);
+    limp_ = limp;
+    traj_.reset();
+  }
+  /// Something outside moves the horn at this speed (rad/s) while it does not hold: limp or torque off.
+  void set_external_velocity(double rad_per_s, clock::time_point now) {
+    advance(now);
+    external_velocity_ = rad_per_s * ticks_per_rad;
+  }
+  /// Torque off without any instruction (a brown-out reset of the motor driver, say).
+  void force_torque_off(clock::time_point now) {
+    advance(now);
+    torque_off();
     update_present();
   }
 
@@ -141,10 +168,11 @@ class SimServo {
     const double dt = std::chrono::duration<double>(now - last_).count();
     last_ = now;
     const double prev = pos_;
-    const double vmax = cfg_.max_speed_rad_s * ticks_per_rad;  // ticks/s
+    const double vmax = max_speed_ticks();
     const std::uint8_t mode = operating_mode();
-    if (!torque_enabled()) {
+    if (!torque_enabled() || limp_) {
       traj_.reset();
+      pos_ += external_velocity_ * dt;  // not holding: whatever pushes it moves it
     } else if (mode == static_cast<std::uint8_t>(OperatingMode::pwm)) {
       const double limit = std::max<std::int32_t>(1, get_i(reg::pwm_limit));
       pos_ += std::clamp(get_i(reg::goal_pwm) / limit, -1.0, 1.0) * vmax * dt;
@@ -290,7 +318,7 @@ class SimServo {
     if (mode != 3 && mode != 4 && mode != 5) return;
     const double from = pos_;
     const double to = goal_position();
-    const double vmax = cfg_.max_speed_rad_s * ticks_per_rad;
+    const double vmax = max_speed_ticks();
     const double dist = std::abs(to - from);
     double duration = dist / vmax;  // fastest possible
     const std::int32_t pv = get_i(reg::profile_velocity);
@@ -311,6 +339,10 @@ class SimServo {
   static double velocity_units_to_ticks(std::int32_t v) {
     return v * 0.229 / 60.0 * 4096.0;  // 0.229 rpm per unit
   }
+  /// Top speed in ticks/s: the motor's, or the Velocity Limit register if that is lower.
+  double max_speed_ticks() const {
+    return std::min(cfg_.max_speed_rad_s * ticks_per_rad, velocity_units_to_ticks(get_i(reg::velocity_limit)));
+  }
 
   void factory_defaults() {
     table_.fill(0);
@@ -323,11 +355,11 @@ class SimServo {
     set_u8(reg::temperature_limit, 80);
     set_le(reg::max_voltage_limit, 160);
     set_le(reg::min_voltage_limit, 95);
-    set_le(reg::pwm_limit, 885);
-    if (!is_xl()) set_le(reg::current_limit, 1193);
-    set_le(reg::velocity_limit, 200);
-    set_le(reg::max_position_limit, 4095);
-    set_le(reg::min_position_limit, 0);
+    set_le(reg::pwm_limit, cfg_.pwm_limit);
+    if (!is_xl()) set_le(reg::current_limit, cfg_.current_limit);
+    set_le(reg::velocity_limit, cfg_.velocity_limit);
+    set_le(reg::max_position_limit, static_cast<std::uint32_t>(cfg_.max_position_limit));
+    set_le(reg::min_position_limit, static_cast<std::uint32_t>(cfg_.min_position_limit));
     set_u8(reg::shutdown, 0x34);  // overheating, electrical shock, overload
   }
 
@@ -371,6 +403,8 @@ class SimServo {
   double min_seen_ = 1e300, max_seen_ = -1e300;
   std::optional<Trajectory> traj_;
   std::optional<Pending> pending_;
+  bool limp_ = false;
+  double external_velocity_ = 0;  // ticks/s
   clock::time_point last_{};
 };
 

@@ -77,6 +77,16 @@ struct GoalRecord {
   bool accepted;              // false if the servo refused it with an error status
 };
 
+/// One instruction packet as the simulated bus received it, in order (for checks on what the driver
+/// sent first). `address` and `length` are those of Read/Write/Sync/Bulk instructions, else 0.
+struct PacketRecord {
+  std::chrono::steady_clock::time_point time;
+  std::uint8_t instruction;
+  std::uint8_t id;
+  std::uint16_t address;
+  std::uint16_t length;
+};
+
 /// Snapshot of a simulated servo for assertions.
 struct SimServoState {
   std::uint8_t id = 0, secondary_id = 0, operating_mode = 0, drive_mode = 0, hardware_error = 0;
@@ -133,6 +143,7 @@ class SimServoBus {
     g.model_number = model::xl430_w250;
     g.initial_position = rad_to_ticks(gripper_rad);
     g.max_speed_rad_s = 6.0;
+    g.velocity_limit = 265;  // 6.36 rad/s: the register does not slow the simulated gripper
     g.mechanical_stops = std::make_pair(rad_to_ticks(gripper_stops_rad.first), rad_to_ticks(gripper_stops_rad.second));
     v.push_back(g);
     std::sort(v.begin(), v.end(), [](const SimServoConfig& a, const SimServoConfig& b) { return a.id < b.id; });
@@ -176,6 +187,27 @@ class SimServoBus {
     std::lock_guard lk(m_);
     slot(id).servo.set_present_position(ticks, clock::now());
   }
+  /// The servo goes limp (answers, reads torque on, but no longer follows its goal); with push(),
+  /// something moves it meanwhile.
+  void set_limp(std::uint8_t id, bool limp) {
+    std::lock_guard lk(m_);
+    slot(id).servo.set_limp(limp, clock::now());
+  }
+  /// Move the horn at `rad_per_s` whenever it does not hold (limp or torque off): a hand pushing.
+  void push(std::uint8_t id, double rad_per_s) {
+    std::lock_guard lk(m_);
+    slot(id).servo.set_external_velocity(rad_per_s, clock::now());
+  }
+  /// The servo turns its torque off by itself, with no alert (a brown-out of its motor driver).
+  void force_torque_off(std::uint8_t id) {
+    std::lock_guard lk(m_);
+    slot(id).servo.force_torque_off(clock::now());
+  }
+  /// The line goes dead for `duration`: every byte in either direction is lost (a USB stall).
+  void stall(std::chrono::milliseconds duration) {
+    std::lock_guard lk(m_);
+    stall_until_ = clock::now() + duration;
+  }
   /// The bus vanishes (USB adapter unplugged): the master side is closed.
   void disconnect() {
     stop_.store(true);
@@ -193,6 +225,16 @@ class SimServoBus {
     std::lock_guard lk(m_);
     goals_.clear();
   }
+  /// The instruction packets received (the first `packet_log_capacity` after the last clear).
+  std::vector<PacketRecord> packet_log() const {
+    std::lock_guard lk(m_);
+    return packets_log_;
+  }
+  void clear_packet_log() {
+    std::lock_guard lk(m_);
+    packets_log_.clear();
+  }
+  static constexpr std::size_t packet_log_capacity = 1u << 16;
   SimServoState state(std::uint8_t id) const {
     std::lock_guard lk(m_);
     const SimServo& s = slot(id).servo;
@@ -293,6 +335,7 @@ class SimServoBus {
         std::lock_guard lk(m_);
         const auto now = clock::now();
         for (auto& s : servos_) s.servo.advance(now);
+        if (now < stall_until_) decoder.clear();  // a dead line: what was sent is lost
         for (;;) {
           std::optional<Packet> pkt;
           try {
@@ -356,6 +399,15 @@ class SimServoBus {
     const auto& prm = p.params;
     const bool unicast = p.id <= max_unicast_id;
     auto u16 = [&](std::size_t i) { return static_cast<std::uint16_t>(prm[i] | (prm[i + 1] << 8)); };
+    if (packets_log_.size() < packet_log_capacity) {
+      const bool addressed = inst == static_cast<std::uint8_t>(Instruction::read) || inst == static_cast<std::uint8_t>(Instruction::write) ||
+                             inst == static_cast<std::uint8_t>(Instruction::reg_write) || inst == static_cast<std::uint8_t>(Instruction::sync_read) ||
+                             inst == static_cast<std::uint8_t>(Instruction::sync_write);
+      const bool has_length = inst == static_cast<std::uint8_t>(Instruction::read) || inst == static_cast<std::uint8_t>(Instruction::sync_read) ||
+                              inst == static_cast<std::uint8_t>(Instruction::sync_write);
+      packets_log_.push_back(PacketRecord{now, inst, p.id, addressed && prm.size() >= 2 ? u16(0) : std::uint16_t{0},
+                                          has_length && prm.size() >= 4 ? u16(2) : std::uint16_t{0}});
+    }
     switch (static_cast<Instruction>(inst)) {
       case Instruction::ping: {
         std::vector<Slot*> who;
@@ -495,6 +547,7 @@ class SimServoBus {
         return true;
       };
       std::uniform_real_distribution<double> u(0.0, 1.0);
+      if (clock::now() < stall_until_) return;  // the line is dead
       if (take(ReplyFault::drop) || (random_.drop > 0 && u(rng_) < random_.drop)) return;
       delay = take(ReplyFault::delay);
       if (take(ReplyFault::wrong_id)) {
@@ -554,6 +607,8 @@ class SimServoBus {
   std::atomic<std::uint64_t> packets_{0}, bad_packets_{0};
   std::map<std::uint8_t, std::uint64_t> inst_counts_;
   std::vector<GoalRecord> goals_;
+  std::vector<PacketRecord> packets_log_;
+  clock::time_point stall_until_{};
   RandomFaults random_;
   std::mt19937_64 rng_{1};
 };

@@ -62,6 +62,8 @@ struct TickLimits {
       hi[i] = std::min<std::int32_t>(4095, static_cast<std::int32_t>(std::floor(j.upper * robot::ticks_per_rad)) + robot::tick_center);
     }
   }
+  /// The limits a driver enforces (the model's intersected with its servos' registers).
+  explicit TickLimits(const robot::ArmLimits& a) : lo(a.tick_lo), hi(a.tick_hi) {}
   /// Round to the servo resolution, never past the tick limits (what a servo is actually sent).
   Joints6 quantize(const Joints6& q) const {
     Joints6 out;
@@ -152,9 +154,11 @@ inline Joints6 safe_joint_goal(const Joints6& proposed, const ArmState& s, const
                                const TickLimits& T, const FkFunction& fk, bool check_workspace, ArmCommand* info = nullptr) {
   Joints6 q = Joints6(L.limit(proposed));  // NaN refused; out of limits clamped or refused by policy
   if (info && (q - proposed).cwiseAbs().maxCoeff() > 0) info->joint_limited = true;
-  const Joints6 track_lo = (s.present.array() - S.max_tracking_error).matrix();
-  const Joints6 track_hi = (s.present.array() + S.max_tracking_error).matrix();
-  const Joints6 tracked = q.cwiseMax(track_lo).cwiseMin(track_hi);
+  Joints6 tracked = q;
+  for (Eigen::Index j = 0; j < 6; ++j) {  // a joint further from its goal than a goal may lead (pushed) keeps its goal
+    if (std::abs(s.goal[j] - s.present[j]) > S.max_tracking_error) tracked[j] = s.goal[j];
+    else tracked[j] = std::clamp(q[j], s.present[j] - S.max_tracking_error, s.present[j] + S.max_tracking_error);
+  }
   if (info && (tracked - q).cwiseAbs().maxCoeff() > 0) info->tracking_limited = true;
   q = tracked.cwiseMax(Joints6(L.lower())).cwiseMin(Joints6(L.upper()));
   const Joints6 stepped = Joints6(L.step(s.goal, q));
@@ -230,7 +234,7 @@ inline ArmCommand preview_action(robot::WidowX& arm, const Action& a) {
   s.target = arm.target_pose();
   const auto& kin = arm.kinematics();
   const auto& ik_opt = arm.config().ik;
-  static const TickLimits ticks;
+  const TickLimits ticks(arm.limits());
   return filter_action(
       a, s, arm.config().safety, arm.limiter(), ticks, [&](const Joints6& q) { return kin.forward(q); },
       [&](const Pose& t, const Joints6& seed, const Joints6& lo, const Joints6& hi) { return kin.inverse(t, seed, lo, hi, ik_opt); });
