@@ -32,6 +32,16 @@ target_link_libraries(clam INTERFACE Eigen3::Eigen xtensor)
 install(DIRECTORY include/clam DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(TARGETS clam EXPORT clamTargets)
 
+# clam::robot: the robot layer in include/clam/robot (Dynamixel protocol, WidowX 250 driver, the
+# simulated servo bus test double), header-only like clam::clam, plus the threads its driver's
+# monitor and the simulated bus run on.
+find_package(Threads REQUIRED)
+add_library(clam_robot INTERFACE)
+add_library(clam::robot ALIAS clam_robot)
+target_link_libraries(clam_robot INTERFACE clam Threads::Threads)
+set_target_properties(clam_robot PROPERTIES EXPORT_NAME robot)
+install(TARGETS clam_robot EXPORT clamTargets)
+
 # Opt-in BLAS back end for consumers: link clam::clam_blas instead of clam::clam. It defines
 # EIGEN_USE_BLAS (Eigen hands its float/double matrix products and matrix-vector products to the
 # BLAS) and links OpenBLAS by its real library file: Debian's plain libblas.so is the slow

@@ -2,28 +2,29 @@
 # driver on the simulated servo bus, on real hardware, or on the MuJoCo arm (docs/widowx.md).
 #   clam-widowx-controller    the controller (backends sim | serial always; mujoco with clam_mujoco)
 #   clam-widowx-demo-policy   collects MuJoCo data, trains clam-mlp, writes policy.ckpt (clam_mujoco only)
-find_package(Threads REQUIRED)
+# Both tools parse their command line with CLI11 (Debian: libcli11-dev).
+find_package(CLI11 CONFIG REQUIRED)
 
-set(CLAM_WIDOWX_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/include ${PROJECT_SOURCE_DIR}/examples/cli)
+set(CLAM_WIDOWX_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/include)
 
 # The MuJoCo arm behind RobotInterface, only where the MuJoCo examples are built.
 if(TARGET clam_mujoco)
   add_library(clam_widowx_mujoco STATIC src/mujoco_widowx.cpp)
   target_include_directories(clam_widowx_mujoco PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-  target_link_libraries(clam_widowx_mujoco PUBLIC clam_mujoco clam::clam Threads::Threads PRIVATE clam_dev_flags)
+  target_link_libraries(clam_widowx_mujoco PUBLIC clam_mujoco clam::robot PRIVATE clam_dev_flags)
   target_compile_definitions(clam_widowx_mujoco PUBLIC CLAM_WIDOWX_HAVE_MUJOCO=1)
 endif()
 
 add_executable(clam_widowx_controller controller_main.cpp)
 set_target_properties(clam_widowx_controller PROPERTIES OUTPUT_NAME clam-widowx-controller)
 target_include_directories(clam_widowx_controller PRIVATE ${CLAM_WIDOWX_INCLUDE})
-target_link_libraries(clam_widowx_controller PRIVATE clam::clam clam_dev_flags Threads::Threads)
+target_link_libraries(clam_widowx_controller PRIVATE clam::robot CLI11::CLI11 clam_dev_flags)
 if(TARGET clam_widowx_mujoco)
   target_link_libraries(clam_widowx_controller PRIVATE clam_widowx_mujoco)
   add_executable(clam_widowx_demo_policy demo_policy_main.cpp)
   set_target_properties(clam_widowx_demo_policy PROPERTIES OUTPUT_NAME clam-widowx-demo-policy)
   target_include_directories(clam_widowx_demo_policy PRIVATE ${CLAM_WIDOWX_INCLUDE})
-  target_link_libraries(clam_widowx_demo_policy PRIVATE clam_widowx_mujoco clam_dev_flags Threads::Threads)
+  target_link_libraries(clam_widowx_demo_policy PRIVATE clam_widowx_mujoco CLI11::CLI11 clam_dev_flags)
 endif()
 
 # Tests live here rather than under tests/ (they need the example's targets). Registering them:
@@ -38,12 +39,12 @@ if(CLAM_BUILD_TESTS)
   # In-process: the dry-run preview equals what the real driver sends (simulated servo bus).
   add_executable(test_widowx_preview tests/test_preview_sim.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
   target_include_directories(test_widowx_preview PRIVATE ${CLAM_WIDOWX_INCLUDE})
-  target_link_libraries(test_widowx_preview PRIVATE clam::clam clam_dev_flags doctest::doctest Threads::Threads)
+  target_link_libraries(test_widowx_preview PRIVATE clam::robot clam_dev_flags doctest::doctest)
 
   # The controller executable end to end (subprocesses: exit codes, messages, goal logs).
   add_executable(test_widowx_controller tests/test_controller.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
   target_include_directories(test_widowx_controller PRIVATE ${CLAM_WIDOWX_INCLUDE})
-  target_link_libraries(test_widowx_controller PRIVATE clam::clam clam_dev_flags doctest::doctest Threads::Threads)
+  target_link_libraries(test_widowx_controller PRIVATE clam::robot clam_dev_flags doctest::doctest)
   target_compile_definitions(test_widowx_controller PRIVATE
     WX_CONTROLLER="$<TARGET_FILE:clam_widowx_controller>" WX_TEST_DIR="${WX_TEST_DIR}")
   add_dependencies(test_widowx_controller clam_widowx_controller)
@@ -53,7 +54,7 @@ if(CLAM_BUILD_TESTS)
     # In-process: the MuJoCo arm's kinematics, observation, action convention and limits.
     add_executable(test_widowx_mujoco tests/test_mujoco_widowx.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
     target_include_directories(test_widowx_mujoco PRIVATE ${CLAM_WIDOWX_INCLUDE})
-    target_link_libraries(test_widowx_mujoco PRIVATE clam_widowx_mujoco clam_dev_flags doctest::doctest Threads::Threads)
+    target_link_libraries(test_widowx_mujoco PRIVATE clam_widowx_mujoco clam_dev_flags doctest::doctest)
     target_compile_definitions(test_widowx_controller PRIVATE WX_HAVE_MUJOCO=1 WX_DEMO_POLICY="${WX_TEST_DIR}/demo/policy.ckpt")
     add_dependencies(test_widowx_controller clam_widowx_demo_policy)
     list(APPEND WX_CASES mujoco dry_run_mujoco)

@@ -12,19 +12,19 @@
 #include <clam/control/runtime_policy.hpp>
 #include <clam/io/checkpoint.hpp>
 #include <clam/models/mlp_variant.hpp>
+#include <clam/robot/arm/command_filter.hpp>
+#include <clam/robot/arm/widowx.hpp>
+#include <clam/robot/protocol/serial_port.hpp>
 #include <clam/robot/rate_loop.hpp>
 #include <clam/robot/robot_interface.hpp>
 #include <clam/robot/safety.hpp>
-#include <clam/robot/serial_port.hpp>
-#include <clam/robot/sim_servo_bus.hpp>
-#include <clam/robot/widowx.hpp>
+#include <clam/robot/testing/sim_servo_bus.hpp>
 
-#include "clam_widowx/command_filter.hpp"
 #include "clam_widowx/demo_task.hpp"
 #ifdef CLAM_WIDOWX_HAVE_MUJOCO
 #include "clam_widowx/mujoco_widowx.hpp"
 #endif
-#include "options.hpp"
+#include "controller_options.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -39,50 +39,10 @@
 
 using namespace clam;
 using namespace clam::robot;
-using clam::widowx::ArmCommand;
-using clam::widowx::format_values;
+using namespace clam::robot::testing;  // the sim backend: the simulated servo bus
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-const char* kUsage = R"(usage: clam-widowx-controller --policy FILE [--backend sim|mujoco|serial] [options]
-
-Runs a saved CLAM run-time policy (clam-train's or clam-widowx-demo-policy's policy.ckpt) on a
-WidowX 250 6-DOF: every tick it reads the observation [q(6), qd(6), gripper, ee xyz, ee rpy]
-(19 values), calls the policy and sends the 7-D action [dx dy dz droll dpitch dyaw gripper]
-through the driver, which enforces the safety limits (docs/widowx.md). Stops after --steps or
---seconds, or on Ctrl-C / SIGTERM; torque is turned off on every exit.
-
-options:
-  --policy FILE          run-time policy checkpoint (required)
-  --backend NAME         sim (default: simulated servo bus on a pty, real serial + driver code),
-                         mujoco (the MuJoCo arm), serial (a real arm)
-  --device PATH          serial device of the U2D2 (serial backend; default /dev/ttyUSB0)
-  --baud N               bus baud rate (serial backend; default 1000000)
-  --rate HZ              control rate (default 5, the BridgeData rate)
-  --steps N              stop after N ticks
-  --seconds S            stop after S seconds of control
-  --dry-run              print the action and the clamped joint goals each tick; no torque
-                         enable, no goal written, nothing moves
-  --home q1,...,q6       home pose reset() moves to (rad; default 0,-0.4,0.4,0,0.8,0)
-  --park q1,...,q6       joint pose to move to before torque off on a normal exit (rad)
-  --target x,y,z         report the final end-effector distance to this point (m)
-  --gripper-closed RAD   gripper servo angle at closed fingers (serial/sim; default -0.35)
-  --gripper-open RAD     gripper servo angle at open fingers (serial/sim; default 1.25)
-  --bus-timeout-ms MS    serial/sim: wait for each status packet (default 20 on serial, 40 on sim)
-  --bus-retries N        serial/sim: extra attempts of a failed bus transaction (default 3)
-  --max-bus-errors N     serial/sim: ticks in a row that may fail with a bus error (bad or missing
-                         replies after all retries) before the run stops; such a tick sends nothing
-                         (default 3; 0 = stop at the first). See docs/widowx.md, "Bus errors".
-  --print-every N        progress line every N ticks (default: once per second)
-  --log-goals FILE       write every joint goal sent (CSV; on sim: as received by the servos)
-  --sim-fault LIST       sim backend: inject faults into the simulated servos during the run, to
-                         rehearse the driver's reactions; comma-separated KIND[:ARG][@SECONDS]
-                         (seconds after the first tick, default 0): limp:ID (goes limp and is
-                         pushed), silent:ID, torque-off:ID, corrupt:P (each reply corrupted with
-                         probability P), stall:MS (the line dead for MS ms), disconnect
-  --quiet                only errors and the final summary
-)";
 
 // ---- policy -----------------------------------------------------------------------------------
 
@@ -98,7 +58,7 @@ std::unique_ptr<ActionPolicy<float>> load_policy(const std::string& path) {
 
 // The policy must speak the robot's observation and action: refuse before touching any robot.
 void check_policy_sizes(const ActionPolicy<float>& p, const std::string& path) {
-  const Index obs = Observation::vector_size(6), act = action_dim;
+  const Index obs = Observation::vector_size(6), act = wx250s_action_size;
   if (p.obs_dim() == obs && p.act_dim() == act) return;
   throw std::runtime_error("policy " + path + " expects " + std::to_string(p.obs_dim()) + " observation values and produces " +
                            std::to_string(p.act_dim()) + " action values, but the WidowX observation has " + std::to_string(obs) +
@@ -157,9 +117,10 @@ class Backend {
   virtual std::string summary() const { return ""; }
 };
 
-WidowXConfig driver_config(const cli::Options& opt, double rate, const Joints6& home, bool sim) {
+WidowXConfig driver_config(const widowx::ControllerOptions& opt, bool sim) {
+  const double rate = opt.rate;
   WidowXConfig c;
-  c.home = home;
+  c.home = opt.home;
   c.control_rate_hz = rate;
   // A goal every period: the time-based profile spans about two periods (400/100 ms at 5 Hz, the
   // driver default), or the arm would only cover a fraction of each step.
@@ -168,67 +129,23 @@ WidowXConfig driver_config(const cli::Options& opt, double rate, const Joints6& 
   // The watchdog must not trip between two ticks at low rates.
   c.safety.watchdog_timeout = std::max<std::chrono::milliseconds>(std::chrono::milliseconds(1000),
                                                                   std::chrono::milliseconds(std::llround(3000.0 / rate)));
-  c.gripper.closed_rad = opt.real("gripper-closed", c.gripper.closed_rad, -pi, pi);
-  c.gripper.open_rad = opt.real("gripper-open", c.gripper.open_rad, -pi, pi);
+  c.gripper.closed_rad = opt.gripper_closed;
+  c.gripper.open_rad = opt.gripper_open;
   // A pty on a shared machine gets a generous time-out, as in the driver's tests.
-  c.bus.timeout = std::chrono::milliseconds(opt.integer("bus-timeout-ms", sim ? 40 : 20, 1, 1000));
-  c.bus.retries = static_cast<int>(opt.integer("bus-retries", 3, 0, 20));
+  c.bus.timeout = std::chrono::milliseconds(opt.bus_timeout_ms > 0 ? opt.bus_timeout_ms : sim ? 40 : 20);
+  c.bus.retries = opt.bus_retries;
   if (sim) c.bus.quiet_time = std::chrono::milliseconds(3);
   return c;
-}
-
-/// A fault for the simulated servo bus (--sim-fault), applied once `at_s` seconds into the run.
-struct SimFault {
-  std::string kind;
-  double arg = 0;
-  double at_s = 0;
-  bool done = false;
-};
-
-std::vector<SimFault> parse_sim_faults(const std::string& list) {
-  std::vector<SimFault> out;
-  std::size_t p = 0;
-  while (p < list.size()) {
-    const auto q = list.find(',', p);
-    std::string item = list.substr(p, q == std::string::npos ? std::string::npos : q - p);
-    p = q == std::string::npos ? list.size() : q + 1;
-    SimFault f;
-    auto number = [&](const std::string& text, const char* what) {
-      char* end = nullptr;
-      const double x = std::strtod(text.c_str(), &end);
-      if (text.empty() || *end || !std::isfinite(x) || x < 0)
-        throw cli::UsageError("--sim-fault '" + item + "': " + what + " '" + text + "' is not a non-negative number");
-      return x;
-    };
-    std::string spec = item;
-    if (const auto at = spec.find('@'); at != std::string::npos) {
-      f.at_s = number(spec.substr(at + 1), "time");
-      spec = spec.substr(0, at);
-    }
-    const auto colon = spec.find(':');
-    f.kind = spec.substr(0, colon);
-    const bool needs_id = f.kind == "limp" || f.kind == "silent" || f.kind == "torque-off";
-    const bool needs_arg = needs_id || f.kind == "corrupt" || f.kind == "stall";
-    if (!needs_arg && f.kind != "disconnect")
-      throw cli::UsageError("--sim-fault '" + item + "': unknown kind '" + f.kind + "' (limp, silent, torque-off, corrupt, stall, disconnect)");
-    if (needs_arg != (colon != std::string::npos)) throw cli::UsageError("--sim-fault '" + item + "': " + f.kind + (needs_arg ? " needs" : " takes no") + " :ARG");
-    if (needs_arg) f.arg = number(spec.substr(colon + 1), "argument");
-    if (needs_id && (f.arg != std::floor(f.arg) || f.arg < 1 || f.arg > 9))
-      throw cli::UsageError("--sim-fault '" + item + "': servo ID must be 1..9");
-    if (f.kind == "corrupt" && f.arg > 1) throw cli::UsageError("--sim-fault '" + item + "': probability must be in [0, 1]");
-    out.push_back(f);
-  }
-  return out;
 }
 
 /// The real driver, on a real serial port or on the simulated servo bus.
 class DriverBackend final : public Backend {
  public:
-  DriverBackend(std::unique_ptr<SimServoBus> sim, std::unique_ptr<Transport> port, WidowXConfig cfg, std::vector<SimFault> faults = {})
+  DriverBackend(std::unique_ptr<SimServoBus> sim, std::unique_ptr<Transport> port, WidowXConfig cfg, std::vector<widowx::SimFault> faults = {})
       : sim_(std::move(sim)), arm_(std::make_unique<WidowX>(std::move(port), std::move(cfg))), faults_(std::move(faults)) {}
 
   RobotInterface& robot() override { return *arm_; }
-  ArmCommand preview(const Action& a) override { return widowx::preview_action(*arm_, a); }
+  ArmCommand preview(const Action& a) override { return arm_->preview_action(a); }
   void record_sent() override {
     if (!sim_) append_goal(rows_, std::chrono::duration<double>(Clock::now() - t0_).count(), "driver", arm_->last_goal());
   }
@@ -252,7 +169,7 @@ class DriverBackend final : public Backend {
   }
   void after_tick(double elapsed_s) override {
     if (!sim_) return;
-    for (SimFault& f : faults_)
+    for (widowx::SimFault& f : faults_)
       if (!f.done && elapsed_s >= f.at_s) inject(f);
     if (disconnected_) return;
     for (std::uint8_t id : wx250s_all_ids)
@@ -266,7 +183,7 @@ class DriverBackend final : public Backend {
     for (const std::string& n : arm_->limits().narrowed) d += "\n  servo limit narrower than the model: " + n;
     return d;
   }
-  void inject(SimFault& f) {
+  void inject(widowx::SimFault& f) {
     f.done = true;
     const auto id = static_cast<std::uint8_t>(f.arg);
     std::printf("sim fault: %s", f.kind.c_str());
@@ -348,7 +265,7 @@ class DriverBackend final : public Backend {
   std::vector<GoalRow> rows_;
   Clock::time_point t0_ = Clock::now();
   long long torque_on_ticks_ = 0;
-  std::vector<SimFault> faults_;
+  std::vector<widowx::SimFault> faults_;
   bool disconnected_ = false;
 };
 
@@ -384,39 +301,6 @@ class MujocoBackend final : public Backend {
 
 // ---- helpers ----------------------------------------------------------------------------------
 
-std::vector<double> parse_reals(const cli::Options& opt, const std::string& key, std::size_t n) {
-  const std::string v = opt.str(key);
-  std::vector<double> out;
-  std::size_t p = 0;
-  while (p <= v.size()) {
-    const auto q = v.find(',', p);
-    const std::string item = v.substr(p, q == std::string::npos ? std::string::npos : q - p);
-    char* end = nullptr;
-    const double x = std::strtod(item.c_str(), &end);
-    if (item.empty() || *end || !std::isfinite(x)) throw cli::UsageError("--" + key + ": '" + item + "' is not a number");
-    out.push_back(x);
-    if (q == std::string::npos) break;
-    p = q + 1;
-  }
-  if (out.size() != n)
-    throw cli::UsageError("--" + key + ": expected " + std::to_string(n) + " comma-separated values, got " + std::to_string(out.size()));
-  return out;
-}
-
-Joints6 joints_option(const cli::Options& opt, const std::string& key, const Joints6& def) {
-  if (!opt.has(key)) return def;
-  const auto v = parse_reals(opt, key, 6);
-  Joints6 q;
-  for (int i = 0; i < 6; ++i) q[i] = v[static_cast<std::size_t>(i)];
-  const JointLimiter lim = widowx::wx250s_limiter(SafetyConfig{});
-  for (Eigen::Index j = 0; j < 6; ++j)
-    if (!(q[j] >= lim.lower()[j] && q[j] <= lim.upper()[j]))
-      throw cli::UsageError("--" + key + ": " + std::string(wx250s_arm_joints[static_cast<std::size_t>(j)].name) + " = " + std::to_string(q[j]) +
-                            " rad is outside its limits [" + std::to_string(lim.lower()[j]) + ", " + std::to_string(lim.upper()[j]) +
-                            "] (the joint limits less the driver's 0.02 rad margin)");
-  return q;
-}
-
 double ms(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
 
 struct TickStats {
@@ -438,38 +322,20 @@ std::string describe_action(const Action& a) {
 }
 
 int run(int argc, char** argv) {
-  cli::Options opt({"policy", "backend", "device", "baud", "rate", "steps", "seconds", "home", "park", "target", "gripper-closed",
-                    "gripper-open", "print-every", "log-goals", "sim-fault", "bus-timeout-ms", "bus-retries", "max-bus-errors"},
-                   {"dry-run", "quiet", "help"});
-  opt.parse(argc, argv);
-  if (opt.has("help")) {
-    std::cout << kUsage;
-    return 0;
-  }
-  const std::string policy_path = opt.required("policy");
-  const std::string backend_name = opt.str("backend", "sim");
-  if (backend_name != "sim" && backend_name != "mujoco" && backend_name != "serial")
-    throw cli::UsageError("--backend: '" + backend_name + "' is not one of sim, mujoco, serial");
-  if (backend_name != "serial" && (opt.has("device") || opt.has("baud")))
-    throw cli::UsageError("--device / --baud apply to --backend serial only");
-  if (backend_name != "sim" && opt.has("sim-fault")) throw cli::UsageError("--sim-fault applies to --backend sim only");
-  if (backend_name == "mujoco" && (opt.has("bus-timeout-ms") || opt.has("bus-retries") || opt.has("max-bus-errors")))
-    throw cli::UsageError("--bus-timeout-ms / --bus-retries / --max-bus-errors apply to the sim and serial backends");
-  const long long max_bus_errors = opt.integer("max-bus-errors", 3, 0, 1000);
-  const std::vector<SimFault> sim_faults = parse_sim_faults(opt.str("sim-fault"));
-  const double rate = opt.real("rate", 5.0, 0.1, backend_name == "serial" ? 50.0 : 200.0);
-  const long long max_steps = opt.integer("steps", 0, 1, 1'000'000'000);
-  const double max_seconds = opt.real("seconds", 0.0, 1e-3, 1e7);
-  const bool dry = opt.flag("dry-run"), quiet = opt.flag("quiet");
-  const Joints6 home = joints_option(opt, "home", widowx::demo::home_pose());
-  const std::optional<Joints6> park = opt.has("park") ? std::optional<Joints6>(joints_option(opt, "park", home)) : std::nullopt;
-  std::optional<Eigen::Vector3d> target;
-  if (opt.has("target")) {
-    const auto t = parse_reals(opt, "target", 3);
-    target = Eigen::Vector3d(t[0], t[1], t[2]);
-  }
-  const long long print_every = opt.integer("print-every", std::max<long long>(1, std::llround(rate)), 1, 1'000'000'000);
-  const std::string log_path = opt.str("log-goals");
+  const auto parsed = widowx::parse_controller_options(argc, argv, widowx::demo::home_pose());
+  if (!parsed) return 0;  // --help
+  const widowx::ControllerOptions& opt = *parsed;
+  const std::string& policy_path = opt.policy;
+  const std::string& backend_name = opt.backend;
+  const double rate = opt.rate;
+  const long long max_steps = opt.steps, max_bus_errors = opt.max_bus_errors;
+  const double max_seconds = opt.seconds;
+  const bool dry = opt.dry_run, quiet = opt.quiet;
+  const Joints6 home = opt.home;
+  const std::optional<Joints6>& park = opt.park;
+  const std::optional<Eigen::Vector3d>& target = opt.target;
+  const long long print_every = opt.print_every > 0 ? opt.print_every : std::max<long long>(1, std::llround(rate));
+  const std::string& log_path = opt.log_goals;
 
   // Signals only set a flag from here on; the driver's monitor thread turns torque off at once
   // even if this loop is stuck, and the loop stops at its next check.
@@ -490,13 +356,13 @@ int run(int argc, char** argv) {
     for (int i = 0; i < 6; ++i) start[static_cast<std::size_t>(i)] = home[i] + offset[i];
     auto sim = std::make_unique<SimServoBus>(SimServoBus::wx250s_servos(start, 0.0));
     auto port = std::make_unique<SerialPort>(SerialPortOptions{sim->device_path(), 1'000'000});
-    backend = std::make_unique<DriverBackend>(std::move(sim), std::move(port), driver_config(opt, rate, home, true), sim_faults);
+    backend = std::make_unique<DriverBackend>(std::move(sim), std::move(port), driver_config(opt, true), opt.sim_faults);
   } else if (backend_name == "serial") {
     SerialPortOptions so;
-    so.device = opt.str("device", "/dev/ttyUSB0");
-    so.baud = static_cast<int>(opt.integer("baud", 1'000'000, 9600, 4'500'000));
+    so.device = opt.device;
+    so.baud = opt.baud;
     baud_to_speed(so.baud);  // an unsupported rate fails here, naming the value
-    backend = std::make_unique<DriverBackend>(nullptr, std::make_unique<SerialPort>(so), driver_config(opt, rate, home, false));
+    backend = std::make_unique<DriverBackend>(nullptr, std::make_unique<SerialPort>(so), driver_config(opt, false));
   } else {
 #ifdef CLAM_WIDOWX_HAVE_MUJOCO
     widowx::MujocoWidowXConfig mc;
@@ -545,10 +411,10 @@ int run(int argc, char** argv) {
     std::vector<float> o(static_cast<std::size_t>(policy->obs_dim())), a(static_cast<std::size_t>(policy->act_dim()));
     loop.restart();
     t_start = Clock::now();
+    Action action(wx250s_action_size);
     for (long long tick = 1;; ++tick) {
       if (ShutdownSignalGuard::requested()) break;
       const auto t0 = Clock::now();
-      Action action;
       double act_ms = 0;
       try {
         obs = robot.observe();
@@ -557,7 +423,7 @@ int run(int argc, char** argv) {
         const auto ta = Clock::now();
         policy->act(o, a);
         act_ms = ms(Clock::now() - ta);
-        for (int i = 0; i < action_dim; ++i) action[i] = a[static_cast<std::size_t>(i)];
+        for (Index i = 0; i < action.size(); ++i) action[i] = a[static_cast<std::size_t>(i)];
         if (dry) {
           const ArmCommand c = backend->preview(action);
           if (!quiet)
@@ -645,7 +511,7 @@ int run(int argc, char** argv) {
 int main(int argc, char** argv) {
   try {
     return run(argc, argv);
-  } catch (const cli::UsageError& e) {
+  } catch (const widowx::UsageError& e) {
     std::fprintf(stderr, "clam-widowx-controller: %s (see --help)\n", e.what());
     return 2;
   } catch (const std::exception& e) {

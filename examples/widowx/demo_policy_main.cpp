@@ -13,7 +13,7 @@
 
 #include "clam_widowx/demo_task.hpp"
 #include "clam_widowx/mujoco_widowx.hpp"
-#include "options.hpp"
+#include <CLI/CLI.hpp>
 
 #include <chrono>
 #include <cstdio>
@@ -31,30 +31,10 @@ namespace demo = clam::widowx::demo;
 
 namespace {
 
-const char* kUsage = R"(usage: clam-widowx-demo-policy --out DIR [options]
-
-Collects data on the MuJoCo WidowX-like arm through RobotInterface (observation
-[q(6), qd(6), gripper, ee xyz, ee rpy], 7-D action), writes DIR/unlabeled, DIR/labeled and
-DIR/expert in the .npy layout of docs/data-format.md, trains clam-mlp on them, writes
-DIR/policy.ckpt and DIR/report.json, and evaluates the saved policy reaching the demo target
-(0.32, 0.12, 0.14) m on the MuJoCo arm. Run it with clam-widowx-controller --policy DIR/policy.ckpt.
-
-options:
-  --unlabeled-episodes N   play episodes without actions (default 120)
-  --labeled-episodes N     play episodes with actions (default 60; 10 % held out for the report)
-  --expert-episodes N      scripted reach episodes (default 60)
-  --play-steps N           ticks per play episode (default 60)
-  --expert-steps N         ticks per expert episode (default 30)
-  --eval-episodes N        evaluation episodes of the trained policy (default 20)
-  --eval-steps N           ticks per evaluation episode (default 40, 8 s at 5 Hz)
-  --lam-steps N            stage-1 (latent action model) updates (default 3000)
-  --policy-steps N         latent-policy updates (default 2000)
-  --hidden N               hidden width of every network (default 128)
-  --latent-dim N           latent action size (default 8)
-  --batch N                batch size (default 128)
-  --seed N                 seed (default 0)
-  --quiet                  no training progress lines
-)";
+/// A bad command line: exit status 2.
+struct UsageError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
 
 using Net = MlpNet<float>;
 using Policy = RuntimePolicy<Net, Net>;
@@ -94,7 +74,7 @@ struct LimitCounts {
 void record_episode(widowx::MujocoWidowX& arm, const std::function<Action(const Observation&)>& controller, int steps, Mat<float>& obs,
                     Mat<float>& act, LimitCounts& limits) {
   obs.resize(Observation::vector_size(6), steps);
-  act.resize(robot::action_dim, steps);
+  act.resize(robot::wx250s_action_size, steps);
   for (int t = 0; t < steps; ++t) {
     const Observation o = arm.observe();
     const Action a = controller(o);
@@ -109,8 +89,8 @@ void record_episode(widowx::MujocoWidowX& arm, const std::function<Action(const 
 
 struct Collected {
   TrajectoryDataset<float> unlabeled{{Observation::vector_size(6)}, 0};
-  TrajectoryDataset<float> labeled{{Observation::vector_size(6)}, robot::action_dim};
-  TrajectoryDataset<float> expert{{Observation::vector_size(6)}, robot::action_dim};
+  TrajectoryDataset<float> labeled{{Observation::vector_size(6)}, robot::wx250s_action_size};
+  TrajectoryDataset<float> expert{{Observation::vector_size(6)}, robot::wx250s_action_size};
   int expert_successes = 0;
 };
 
@@ -140,33 +120,55 @@ Eval evaluate(widowx::MujocoWidowX& arm, const std::function<Action(const Observ
 }
 
 int run(int argc, char** argv) {
-  cli::Options opt({"out", "unlabeled-episodes", "labeled-episodes", "expert-episodes", "play-steps", "expert-steps", "eval-episodes",
-                    "eval-steps", "lam-steps", "policy-steps", "hidden", "latent-dim", "batch", "seed"},
-                   {"quiet", "help"});
-  opt.parse(argc, argv);
-  if (opt.has("help")) {
-    std::cout << kUsage;
+  struct {
+    std::string out;
+    int unlabeled = 120, labeled = 60, expert = 60, play_steps = 60, expert_steps = 30, eval_episodes = 20, eval_steps = 40;
+    long long lam_steps = 3000, policy_steps = 2000, batch = 128, hidden = 128, latent_dim = 8, seed = 0;
+    bool quiet = false;
+  } args;
+  CLI::App app(
+      "Collects data on the MuJoCo WidowX-like arm through RobotInterface (observation [q(6), qd(6), gripper, ee xyz, ee rpy], 7-D "
+      "action), writes DIR/unlabeled, DIR/labeled and DIR/expert in the .npy layout of docs/data-format.md, trains clam-mlp on them, "
+      "writes DIR/policy.ckpt and DIR/report.json, and evaluates the saved policy reaching the demo target (0.32, 0.12, 0.14) m on the "
+      "MuJoCo arm. Run it with clam-widowx-controller --policy DIR/policy.ckpt.",
+      "clam-widowx-demo-policy");
+  app.add_option("--out", args.out, "output directory DIR")->required();
+  app.add_option("--unlabeled-episodes", args.unlabeled, "play episodes without actions")->check(CLI::Range(1, 100000))->capture_default_str();
+  app.add_option("--labeled-episodes", args.labeled, "play episodes with actions (10 % held out for the report)")->check(CLI::Range(2, 100000))->capture_default_str();
+  app.add_option("--expert-episodes", args.expert, "scripted reach episodes")->check(CLI::Range(1, 100000))->capture_default_str();
+  app.add_option("--play-steps", args.play_steps, "ticks per play episode")->check(CLI::Range(3, 100000))->capture_default_str();
+  app.add_option("--expert-steps", args.expert_steps, "ticks per expert episode")->check(CLI::Range(3, 100000))->capture_default_str();
+  app.add_option("--eval-episodes", args.eval_episodes, "evaluation episodes of the trained policy")->check(CLI::Range(0, 100000))->capture_default_str();
+  app.add_option("--eval-steps", args.eval_steps, "ticks per evaluation episode (40: 8 s at 5 Hz)")->check(CLI::Range(1, 100000))->capture_default_str();
+  app.add_option("--lam-steps", args.lam_steps, "stage-1 (latent action model) updates")->check(CLI::Range(1LL, 10'000'000LL))->capture_default_str();
+  app.add_option("--policy-steps", args.policy_steps, "latent-policy updates")->check(CLI::Range(1LL, 10'000'000LL))->capture_default_str();
+  app.add_option("--hidden", args.hidden, "hidden width of every network")->check(CLI::Range(8LL, 4096LL))->capture_default_str();
+  app.add_option("--latent-dim", args.latent_dim, "latent action size")->check(CLI::Range(1LL, 1024LL))->capture_default_str();
+  app.add_option("--batch", args.batch, "batch size")->check(CLI::Range(1LL, 65536LL))->capture_default_str();
+  app.add_option("--seed", args.seed, "seed")->check(CLI::Range(0LL, 1LL << 40))->capture_default_str();
+  app.add_flag("--quiet", args.quiet, "no training progress lines");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp&) {
+    std::cout << app.help();
     return 0;
+  } catch (const CLI::ParseError& e) {
+    throw UsageError(e.what());
   }
-  const std::string out = opt.required("out");
-  const int n_unl = static_cast<int>(opt.integer("unlabeled-episodes", 120, 1, 100000));
-  const int n_lab = static_cast<int>(opt.integer("labeled-episodes", 60, 2, 100000));
-  const int n_exp = static_cast<int>(opt.integer("expert-episodes", 60, 1, 100000));
-  const int play_steps = static_cast<int>(opt.integer("play-steps", 60, 3, 100000));
-  const int expert_steps = static_cast<int>(opt.integer("expert-steps", 30, 3, 100000));
-  const int n_eval = static_cast<int>(opt.integer("eval-episodes", 20, 0, 100000));
-  const int eval_steps = static_cast<int>(opt.integer("eval-steps", 40, 1, 100000));
-  const std::uint64_t seed = static_cast<std::uint64_t>(opt.integer("seed", 0, 0, 1ll << 40));
-  const Index hidden = opt.integer("hidden", 128, 8, 4096);
+  const std::string out = args.out;
+  const int n_unl = args.unlabeled, n_lab = args.labeled, n_exp = args.expert, play_steps = args.play_steps, expert_steps = args.expert_steps;
+  const int n_eval = args.eval_episodes, eval_steps = args.eval_steps;
+  const auto seed = static_cast<std::uint64_t>(args.seed);
+  const Index hidden = args.hidden;
 
   MethodConfig cfg;
   cfg.method = "clam-mlp";
-  cfg.lam_steps = opt.integer("lam-steps", 3000, 1, 10'000'000);
-  cfg.policy_steps = opt.integer("policy-steps", 2000, 1, 10'000'000);
-  cfg.batch_size = opt.integer("batch", 128, 1, 65536);
+  cfg.lam_steps = args.lam_steps;
+  cfg.policy_steps = args.policy_steps;
+  cfg.batch_size = args.batch;
   cfg.seed = seed;
-  cfg.log.quiet = opt.flag("quiet");
-  cfg.sizes.latent_dim = opt.integer("latent-dim", 8, 1, 1024);
+  cfg.log.quiet = args.quiet;
+  cfg.sizes.latent_dim = args.latent_dim;
   cfg.sizes.context = 1;
   cfg.sizes.idm_hidden = cfg.sizes.fdm_hidden = {hidden, hidden};
   cfg.sizes.decoder_embedding = cfg.sizes.policy_embedding = std::min<Index>(hidden, 64);
@@ -238,7 +240,7 @@ int run(int argc, char** argv) {
     const Eigen::VectorXf v = obs_vector(x);
     std::copy(v.data(), v.data() + v.size(), ov.begin());
     loaded.act(ov, av);
-    Action act;
+    Action act(robot::wx250s_action_size);
     for (int i = 0; i < 7; ++i) act[i] = av[static_cast<std::size_t>(i)];
     return act;
   };
@@ -255,7 +257,7 @@ int run(int argc, char** argv) {
               static_cast<long long>(cfg.sizes.latent_dim));
   std::printf("decoded-action R^2: expert set %.4f, held-out labelled %.4f\n", r2(rep.expert_actions), r2(rep.holdout_actions));
   std::printf("expert R^2 per action dimension [dx dy dz droll dpitch dyaw gripper]: %s (nan: constant in the expert data)\n",
-              widowx::format_values(Eigen::Map<const Eigen::VectorXd>(r2_dims.data(), 7), "%.3f").c_str());
+              robot::format_values(Eigen::Map<const Eigen::VectorXd>(r2_dims.data(), 7), "%.3f").c_str());
   if (n_eval)
     std::printf("reach success on MuJoCo (%d ticks = %.0f s, radius %.3f m): policy %d/%d (mean final distance %.4f m, start %.4f m); "
                 "scripted expert %d/%d (%.4f m)\n",
@@ -279,7 +281,7 @@ int run(int argc, char** argv) {
 int main(int argc, char** argv) {
   try {
     return run(argc, argv);
-  } catch (const cli::UsageError& e) {
+  } catch (const UsageError& e) {
     std::fprintf(stderr, "clam-widowx-demo-policy: %s (see --help)\n", e.what());
     return 2;
   } catch (const std::exception& e) {

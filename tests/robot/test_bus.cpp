@@ -1,7 +1,7 @@
 // The real SerialPort and DynamixelBus against the simulated servo bus on a pseudo-terminal.
-#include <clam/robot/dynamixel_bus.hpp>
-#include <clam/robot/serial_port.hpp>
-#include <clam/robot/sim_servo_bus.hpp>
+#include <clam/robot/protocol/bus.hpp>
+#include <clam/robot/protocol/serial_port.hpp>
+#include <clam/robot/testing/sim_servo_bus.hpp>
 
 #include <doctest/doctest.h>
 
@@ -12,6 +12,7 @@
 #include <thread>
 
 using namespace clam::robot;
+using namespace clam::robot::testing;
 using namespace std::chrono_literals;
 
 namespace {
@@ -55,7 +56,7 @@ TEST_CASE("SerialPort: errors name the device and the errno text") {
     CHECK(contains(e.what(), "/dev/null"));
     CHECK(contains(e.what(), "tcgetattr"));
   }
-  CHECK_THROWS_AS(SerialPort("/dev/null", 123456), std::invalid_argument);
+  CHECK_THROWS_AS(SerialPort("/dev/null", 123456), clam::ConfigError);
   CHECK(baud_to_speed(1'000'000) == B1000000);
 }
 

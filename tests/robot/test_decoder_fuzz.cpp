@@ -1,7 +1,7 @@
 // Fuzz the streaming decoder with random and mutated byte streams (seeded, bounded). The only
 // acceptable outcomes are: a packet, "need more bytes", CrcError, MalformedPacketError. Run under
 // ASan/UBSan as well (CLAM_SANITIZE=ON).
-#include <clam/robot/dynamixel_protocol.hpp>
+#include <clam/robot/protocol.hpp>
 
 #include <doctest/doctest.h>
 

@@ -1,5 +1,5 @@
 // wx250s forward kinematics, Jacobian and damped-least-squares IK.
-#include <clam/robot/wx250s_kinematics.hpp>
+#include <clam/robot/arm/wx250s_kinematics.hpp>
 
 #include <doctest/doctest.h>
 

@@ -1,10 +1,13 @@
 // Dynamixel Protocol 2.0: CRC, encoding, byte stuffing, decoding, against the example packets of
 // the ROBOTIS e-manual (emanual.robotis.com/docs/en/dxl/protocol2/, "Instruction Details").
-#include <clam/robot/dynamixel_protocol.hpp>
+#include <clam/robot/protocol.hpp>
 
 #include <doctest/doctest.h>
 
+#include <cerrno>
 #include <string>
+#include <system_error>
+#include <type_traits>
 #include <vector>
 
 using namespace clam::robot;
@@ -295,6 +298,24 @@ TEST_CASE("streaming decoder") {
   }
 }
 
+TEST_CASE("every robot error is a clam::Error; a bad robot configuration value is a clam::ConfigError") {
+  static_assert(std::is_base_of_v<clam::Error, ProtocolError>);
+  static_assert(std::is_base_of_v<clam::Error, SerialPortError>);
+  static_assert(std::is_base_of_v<clam::Error, ServoConfigError>);
+  static_assert(std::is_base_of_v<clam::Error, SafetyViolation>);
+  static_assert(std::is_base_of_v<clam::Error, RobotFault>);
+  static_assert(std::is_base_of_v<clam::Error, TorqueOffError>);
+  try {
+    make_ping(0xFD);
+    FAIL("a reserved ID was accepted");
+  } catch (const clam::Error& e) {  // one handler for the library's and the robot's boundary errors
+    CHECK(std::string(e.what()).find("253") != std::string::npos);
+  }
+  const SerialPortError port("/dev/ttyX", "open failed", ENOENT);
+  CHECK(port.code().value() == ENOENT);
+  CHECK(std::string(port.what()) == "serial port /dev/ttyX: open failed: " + std::error_code(ENOENT, std::generic_category()).message());
+}
+
 TEST_CASE("servo error byte") {
   const StatusPacket s = status_of(encode_status(4, 0x86, {}));
   CHECK(s.alert());
@@ -313,12 +334,12 @@ TEST_CASE("servo error byte") {
 }
 
 TEST_CASE("builders validate their arguments") {
-  CHECK_THROWS_AS(make_ping(0xFD), std::invalid_argument);
-  CHECK_THROWS_AS(make_ping(0xFF), std::invalid_argument);
+  CHECK_THROWS_AS(make_ping(0xFD), clam::ConfigError);
+  CHECK_THROWS_AS(make_ping(0xFF), clam::ConfigError);
   const Bytes dup = {1, 2, 1};
-  CHECK_THROWS_AS(make_sync_read(132, 4, dup), std::invalid_argument);
+  CHECK_THROWS_AS(make_sync_read(132, 4, dup), clam::ConfigError);
   const std::vector<SyncWriteItem> wrong = {{1, Bytes{1, 2}}};
-  CHECK_THROWS_AS(make_sync_write(116, 4, wrong), std::invalid_argument);
+  CHECK_THROWS_AS(make_sync_write(116, 4, wrong), clam::ConfigError);
   const Bytes bcast = {1, broadcast_id};
-  CHECK_THROWS_AS(make_sync_read(132, 4, bcast), std::invalid_argument);
+  CHECK_THROWS_AS(make_sync_read(132, 4, bcast), clam::ConfigError);
 }

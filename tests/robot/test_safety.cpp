@@ -1,7 +1,7 @@
 // Safety building blocks: joint limiter, workspace, watchdog, rate loop, signal guard; tick maths.
 #include <clam/robot/rate_loop.hpp>
 #include <clam/robot/safety.hpp>
-#include <clam/robot/wx250s_model.hpp>
+#include <clam/robot/arm/wx250s_model.hpp>
 
 #include <doctest/doctest.h>
 
@@ -27,8 +27,8 @@ TEST_CASE("ticks <-> radians") {
   CHECK(rad_to_ticks(0.0) == 2048);
   CHECK(rad_to_ticks(-pi / 2) == 1024);
   for (std::int32_t t = 0; t < 4096; t += 7) CHECK(rad_to_ticks(ticks_to_rad(t)) == t);
-  CHECK_THROWS_AS(rad_to_ticks(std::nan("")), std::domain_error);
-  CHECK_THROWS_AS(rad_to_ticks(1e12), std::domain_error);
+  CHECK_THROWS_AS(rad_to_ticks(std::nan("")), SafetyViolation);
+  CHECK_THROWS_AS(rad_to_ticks(1e12), SafetyViolation);
   CHECK(wx250s_servo_name(3) == "shoulder_shadow");
   CHECK(wx250s_servo_name(9) == "gripper");
 }
@@ -97,8 +97,8 @@ TEST_CASE("JointLimiter: per-joint step bounds (a slower servo) scale the whole 
   CHECK(s[0] == doctest::Approx(0.1));
   CHECK(s[2] == doctest::Approx(0.025));
   CHECK(L.step(prev, goal, 0.01).cwiseAbs().maxCoeff() == doctest::Approx(0.01));
-  CHECK_THROWS_AS(L.set_step_bounds(Eigen::VectorXd::Zero(3)), std::invalid_argument);
-  CHECK_THROWS_AS(L.set_step_bounds(Eigen::VectorXd::Ones(2)), std::invalid_argument);
+  CHECK_THROWS_AS(L.set_step_bounds(Eigen::VectorXd::Zero(3)), clam::ConfigError);
+  CHECK_THROWS_AS(L.set_step_bounds(Eigen::VectorXd::Ones(2)), clam::ConfigError);
 }
 
 TEST_CASE("WorkspaceLimits") {
@@ -151,7 +151,7 @@ TEST_CASE("RateLoop: holds the rate and reports overruns without bursting") {
   const auto t1 = std::chrono::steady_clock::now();
   CHECK(loop.wait());
   CHECK(std::chrono::steady_clock::now() - t1 >= 15ms);
-  CHECK_THROWS_AS(RateLoop(0.0), std::invalid_argument);
+  CHECK_THROWS_AS(RateLoop(0.0), clam::ConfigError);
   CHECK(RateLoop().rate_hz() == doctest::Approx(5.0));
 }
 

@@ -3,8 +3,8 @@
 #pragma once
 
 #include <clam/robot/rate_loop.hpp>
-#include <clam/robot/sim_servo_bus.hpp>
-#include <clam/robot/widowx.hpp>
+#include <clam/robot/testing/sim_servo_bus.hpp>
+#include <clam/robot/arm/widowx.hpp>
 
 #include <doctest/doctest.h>
 
@@ -19,6 +19,7 @@
 namespace widowx_rig {
 
 using namespace clam::robot;
+using namespace clam::robot::testing;
 using namespace std::chrono_literals;
 
 inline const std::array<double, 6> start_pose = {0.3, -0.8, 0.9, 0.0, 0.6, 0.0};
@@ -120,7 +121,7 @@ inline bool all_torque_off(const SimServoBus& sim) {
 }
 
 inline Action action(double dx, double dy, double dz, double dr = 0, double dp = 0, double dyaw = 0, double g = 1.0) {
-  Action a;
+  Action a(wx250s_action_size);
   a << dx, dy, dz, dr, dp, dyaw, g;
   return a;
 }

@@ -34,9 +34,9 @@ double finger_from_opening(double opening) { return G::finger_min + std::clamp(o
 
 MujocoWidowX::MujocoWidowX(MujocoWidowXConfig config) : cfg_(std::move(config)), limiter_(wx250s_limiter(cfg_.safety)) {
   if (!(cfg_.control_rate_hz > 0) || !(cfg_.home_rate_hz > 0) || !(cfg_.home_speed > 0) || !(cfg_.home_timeout_s > 0))
-    throw std::invalid_argument("MujocoWidowXConfig: rates, home_speed and home_timeout_s must be positive");
+    throw clam::ConfigError("MujocoWidowXConfig: rates, home_speed and home_timeout_s must be positive");
   if (!limiter_.contains(Eigen::VectorXd(cfg_.home), 1e-12))
-    throw std::invalid_argument("MujocoWidowXConfig: home pose " + format_values(cfg_.home) + " is outside the joint limits (with margin)");
+    throw clam::ConfigError("MujocoWidowXConfig: home pose " + format_values(cfg_.home) + " is outside the joint limits (with margin)");
   mujoco::WidowXConfig ec;
   ec.task = mujoco::WidowXTask::reach_block;  // the plainest scene: table + one block (parked)
   ec.terminate_on_success = false;
@@ -223,7 +223,7 @@ robot::Observation MujocoWidowX::reset() {
 
 void MujocoWidowX::teleport(const Joints6& q, double opening) {
   if (!limiter_.contains(Eigen::VectorXd(q), 1e-12))
-    throw std::invalid_argument("MujocoWidowX::teleport: joint angles " + format_values(q) + " are outside the joint limits (with margin)");
+    throw clam::ConfigError("MujocoWidowX::teleport: joint angles " + format_values(q) + " are outside the joint limits (with margin)");
   const Joints6 qq = ticks_.quantize(q);
   mjData& d = env_->data();
   for (std::size_t i = 0; i < 6; ++i) {

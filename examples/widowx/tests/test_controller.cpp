@@ -2,9 +2,9 @@
 // (on the sim backend: what the simulated servos received) checked against the joint limits.
 #include <clam/control/runtime_policy.hpp>
 #include <clam/models/mlp_variant.hpp>
-#include <clam/robot/control_table.hpp>
+#include <clam/robot/protocol/control_table.hpp>
 #include <clam/robot/safety.hpp>
-#include <clam/robot/wx250s_model.hpp>
+#include <clam/robot/arm/wx250s_model.hpp>
 
 #include <doctest/doctest.h>
 

@@ -22,7 +22,7 @@ MujocoWidowXConfig config() {
 }
 
 Action action(double dx, double dy, double dz, double dr = 0, double dp = 0, double dyaw = 0, double g = 1.0) {
-  Action a;
+  Action a(wx250s_action_size);
   a << dx, dy, dz, dr, dp, dyaw, g;
   return a;
 }

@@ -1,10 +1,10 @@
 // The dry-run preview (command_filter.hpp) must predict exactly what the real WidowX driver sends:
 // same limits, same IK, same quantisation. Checked on the simulated servo bus (real SerialPort,
 // real driver), on the goals the servos actually received.
-#include <clam/robot/sim_servo_bus.hpp>
-#include <clam/robot/widowx.hpp>
+#include <clam/robot/testing/sim_servo_bus.hpp>
+#include <clam/robot/arm/widowx.hpp>
 
-#include "clam_widowx/command_filter.hpp"
+#include <clam/robot/arm/command_filter.hpp>
 #include "clam_widowx/demo_task.hpp"
 
 #include <doctest/doctest.h>
@@ -13,9 +13,8 @@
 #include <thread>
 
 using namespace clam::robot;
+using namespace clam::robot::testing;
 using namespace std::chrono_literals;
-using clam::widowx::ArmCommand;
-using clam::widowx::preview_action;
 
 namespace {
 
@@ -42,7 +41,7 @@ Joints6 sim_goals(const SimServoBus& sim) {
 }
 
 Action action(double dx, double dy, double dz, double dr = 0, double dp = 0, double dyaw = 0, double g = 1.0) {
-  Action a;
+  Action a(wx250s_action_size);
   a << dx, dy, dz, dr, dp, dyaw, g;
   return a;
 }
@@ -63,7 +62,7 @@ TEST_CASE("preview equals the goal the driver sends, including clamped actions")
   int limited = 0;
   for (const Action& a : actions) {
     std::this_thread::sleep_for(150ms);  // let the arm settle: the tracking bound depends on where it is
-    const ArmCommand c = preview_action(arm, a);
+    const ArmCommand c = arm.preview_action(a);
     arm.apply_action(a);
     const Joints6 sent = arm.last_goal();
     CAPTURE(a.transpose());
@@ -85,12 +84,12 @@ TEST_CASE("preview sends nothing and refuses NaN like the driver") {
   WidowX arm(std::make_unique<SerialPort>(sim.device_path()), fast_config());
   sim.clear_goal_log();
   for (int i = 0; i < 5; ++i) {
-    const ArmCommand c = preview_action(arm, action(0.05, 0.0, -0.05));
+    const ArmCommand c = arm.preview_action(action(0.05, 0.0, -0.05));
     CHECK(c.translation.norm() <= arm.config().safety.max_action_translation + 1e-12);
   }
   Action bad = action(0, 0, 0);
   bad[2] = std::nan("");
-  CHECK_THROWS_AS(preview_action(arm, bad), SafetyViolation);
+  CHECK_THROWS_AS(arm.preview_action(bad), SafetyViolation);
   CHECK(sim.goal_log().empty());  // previews read the joints, never write a goal
   CHECK_FALSE(arm.torque_enabled());
 }

@@ -2,8 +2,12 @@
 //
 // Every failure at a boundary (serial bytes, servos, limits) is a distinct type so a controller can
 // react to the kind of failure (retry a CRC error, stop on a servo fault) without parsing strings,
-// and every message names the servo ID, field and value involved.
+// and every message names the servo ID, field and value involved. All derive from clam::Error
+// (core/error.hpp), like the library's other boundary errors; a bad robot configuration value is a
+// clam::ConfigError.
 #pragma once
+
+#include <clam/core/error.hpp>
 
 #include <cstdint>
 #include <cstdio>
@@ -30,9 +34,9 @@ inline std::string hex_u16(std::uint16_t v) {
 }  // namespace detail
 
 /// Base of every Dynamixel protocol failure (bad bytes, missing replies, servo-reported errors).
-class ProtocolError : public std::runtime_error {
+class ProtocolError : public clam::Error {
  public:
-  using std::runtime_error::runtime_error;
+  using clam::Error::Error;
 };
 
 /// A packet whose CRC-16 does not match its contents.
@@ -147,45 +151,48 @@ class ServoError : public ProtocolError {
   std::uint8_t error_byte_;
 };
 
-/// Opening, configuring, reading or writing the serial device failed. Names the path and errno text.
-class SerialPortError : public std::system_error {
+/// Opening, configuring, reading or writing the serial device failed. Names the path and errno text
+/// ("serial port /dev/ttyUSB0: open failed: No such file or directory"); code() is the errno.
+class SerialPortError : public clam::Error {
  public:
   SerialPortError(const std::string& device, const std::string& operation, int err)
-      : std::system_error(err, std::generic_category(), "serial port " + device + ": " + operation),
-        device_(device) {}
+      : clam::Error("serial port " + device + ": " + operation + ": " + std::error_code(err, std::generic_category()).message()),
+        code_(err, std::generic_category()), device_(device) {}
+  const std::error_code& code() const noexcept { return code_; }
   const std::string& device() const noexcept { return device_; }
 
  private:
+  std::error_code code_;
   std::string device_;
 };
 
 /// The servos on the bus do not match what the driver expects (missing servo, wrong model, shadow
 /// servo not configured as a shadow, pose outside the limits at start-up...).
-class ServoConfigError : public std::runtime_error {
+class ServoConfigError : public clam::Error {
  public:
-  using std::runtime_error::runtime_error;
+  using clam::Error::Error;
 };
 
 /// A commanded goal was outside a safety limit and the safety policy is to refuse it. Nothing was sent.
-class SafetyViolation : public std::runtime_error {
+class SafetyViolation : public clam::Error {
  public:
-  using std::runtime_error::runtime_error;
+  using clam::Error::Error;
 };
 
 /// The driver is in a fault state (watchdog, hardware error, shutdown) and refuses to command motion
 /// until the fault is cleared.
-class RobotFault : public std::runtime_error {
+class RobotFault : public clam::Error {
  public:
-  using std::runtime_error::runtime_error;
+  using clam::Error::Error;
 };
 
 /// Torque off did not complete: either the broadcast could not be sent at all (sent() false: the
 /// port failed), or it was sent but some servos could not be verified (no answer) or still read
 /// torque on (ids() lists them).
-class TorqueOffError : public std::runtime_error {
+class TorqueOffError : public clam::Error {
  public:
   TorqueOffError(bool sent, std::vector<std::uint8_t> ids, const std::string& what)
-      : std::runtime_error(what), sent_(sent), ids_(std::move(ids)) {}
+      : clam::Error(what), sent_(sent), ids_(std::move(ids)) {}
   bool sent() const noexcept { return sent_; }
   const std::vector<std::uint8_t>& ids() const noexcept { return ids_; }
 

@@ -7,6 +7,8 @@
 // restarts from now: the loop never bursts to "catch up", which would send commands too fast.
 #pragma once
 
+#include <clam/core/error.hpp>
+
 #include <chrono>
 #include <cstdint>
 #include <functional>
@@ -29,7 +31,7 @@ class RateLoop {
   using OverrunCallback = std::function<void(clock::duration late, std::uint64_t tick)>;
 
   explicit RateLoop(double hz = 5.0) {
-    if (!(hz > 0.0) || hz > 10'000.0) throw std::invalid_argument("RateLoop: rate must be in (0, 10000] Hz, got " + std::to_string(hz));
+    if (!(hz > 0.0) || hz > 10'000.0) throw clam::ConfigError("RateLoop: rate must be in (0, 10000] Hz, got " + std::to_string(hz));
     period_ = std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(1.0 / hz));
     next_ = clock::now() + period_;
   }

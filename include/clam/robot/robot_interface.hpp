@@ -1,15 +1,15 @@
 // clam/robot/robot_interface.hpp - the small interface a controller drives a robot through.
 //
 // The WidowX driver implements it on real servos; the MuJoCo arm implements it in simulation; a
-// controller written against RobotInterface runs unchanged on both.
-//
-// Action (7-D, BridgeData V2 convention):
+// controller written against RobotInterface runs unchanged on both. The action is a vector whose
+// size and layout each robot states (action_size(), action_layout()); the WidowX and the MuJoCo
+// arm take 7 numbers, BridgeData V2 convention:
 //   [0..2] delta x, y, z of the end effector, metres, base frame
 //   [3..5] delta roll, pitch, yaw, radians: R_target = R_delta(droll, dpitch, dyaw) * R_current,
 //          with R(r, p, y) = Rz(y) Ry(p) Rx(r) about the base axes
 //   [6]    gripper opening, absolute: 0 = closed, 1 = open
-// Implementations apply their safety limits to every action; an action may be executed partially
-// (clamped), never beyond a limit.
+// Implementations refuse an action of the wrong size and apply their safety limits to every
+// action; an action may be executed partially (clamped), never beyond a limit.
 #pragma once
 
 #include <Eigen/Dense>
@@ -19,8 +19,8 @@
 
 namespace clam::robot {
 
-inline constexpr int action_dim = 7;
-using Action = Eigen::Matrix<double, action_dim, 1>;
+/// One command: action_size() numbers laid out as action_layout() says.
+using Action = Eigen::VectorXd;
 
 struct Observation {
   Eigen::VectorXd joint_positions;   // rad, arm joints in kinematic order
@@ -49,8 +49,11 @@ class RobotInterface {
   virtual Observation reset() = 0;
   /// Current state (does not move the robot).
   virtual Observation observe() = 0;
-  /// Apply one 7-D action (see the header comment), non-blocking: the motion runs until the next call.
+  /// Apply one action of action_size() values, non-blocking: the motion runs until the next call.
   virtual void apply_action(const Action& action) = 0;
+  /// How many numbers an action has, and what they are ("dx dy dz droll dpitch dyaw gripper").
+  virtual Eigen::Index action_size() const = 0;
+  virtual std::string action_layout() const = 0;
   /// A short name for logs ("widowx250s", "mujoco-wx250s").
   virtual std::string name() const = 0;
 };

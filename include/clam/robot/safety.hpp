@@ -14,6 +14,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cerrno>
 #include <csignal>
 #include <cstdio>
 #include <string>
@@ -123,13 +124,13 @@ class JointLimiter {
       : names_(std::move(names)), lower_(lower.array() + margin), upper_(upper.array() - margin),
         max_step_(max_step), step_bounds_(Eigen::VectorXd::Constant(lower.size(), max_step)), policy_(policy) {
     if (lower_.size() != upper_.size() || static_cast<std::size_t>(lower_.size()) != names_.size())
-      throw std::invalid_argument("JointLimiter: names, lower and upper limits differ in size");
+      throw clam::ConfigError("JointLimiter: names, lower and upper limits differ in size");
     for (Eigen::Index i = 0; i < lower_.size(); ++i)
       if (!(lower_[i] < upper_[i]))
-        throw std::invalid_argument("JointLimiter: joint " + names_[static_cast<std::size_t>(i)] + " has no room between limits " +
+        throw clam::ConfigError("JointLimiter: joint " + names_[static_cast<std::size_t>(i)] + " has no room between limits " +
                                     std::to_string(lower_[i]) + " and " + std::to_string(upper_[i]) +
                                     " rad after a margin of " + std::to_string(margin));
-    if (!(max_step > 0)) throw std::invalid_argument("JointLimiter: max_step must be > 0, got " + std::to_string(max_step));
+    if (!(max_step > 0)) throw clam::ConfigError("JointLimiter: max_step must be > 0, got " + std::to_string(max_step));
   }
 
   /// True if every joint is inside the (margin-shrunk) limits, with `tolerance` to spare.
@@ -177,10 +178,10 @@ class JointLimiter {
   /// slower gets a smaller one. The joints still move together, scaled by the tightest bound.
   void set_step_bounds(const Eigen::VectorXd& bounds) {
     if (bounds.size() != lower_.size())
-      throw std::invalid_argument("JointLimiter: " + std::to_string(bounds.size()) + " step bounds for " + std::to_string(lower_.size()) + " joints");
+      throw clam::ConfigError("JointLimiter: " + std::to_string(bounds.size()) + " step bounds for " + std::to_string(lower_.size()) + " joints");
     for (Eigen::Index i = 0; i < bounds.size(); ++i)
       if (!(bounds[i] > 0))
-        throw std::invalid_argument("JointLimiter: step bound of joint " + names_[static_cast<std::size_t>(i)] + " must be > 0, got " +
+        throw clam::ConfigError("JointLimiter: step bound of joint " + names_[static_cast<std::size_t>(i)] + " must be > 0, got " +
                                     std::to_string(bounds[i]));
     step_bounds_ = bounds.cwiseMin(max_step_);
   }
@@ -253,7 +254,7 @@ class ShutdownSignalGuard {
     sigemptyset(&sa.sa_mask);
     sa.sa_flags = SA_RESETHAND;
     if (::sigaction(SIGINT, &sa, &old_int_) != 0 || ::sigaction(SIGTERM, &sa, &old_term_) != 0)
-      throw std::runtime_error("ShutdownSignalGuard: sigaction failed");
+      throw clam::Error("ShutdownSignalGuard: sigaction failed: " + std::error_code(errno, std::generic_category()).message());
   }
   ShutdownSignalGuard(const ShutdownSignalGuard&) = delete;
   ShutdownSignalGuard& operator=(const ShutdownSignalGuard&) = delete;

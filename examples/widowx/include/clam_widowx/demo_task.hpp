@@ -10,7 +10,7 @@
 
 #include <clam/robot/robot_interface.hpp>
 #include <clam/robot/safety.hpp>
-#include <clam/robot/wx250s_kinematics.hpp>
+#include <clam/robot/arm/wx250s_kinematics.hpp>
 
 #include <Eigen/Geometry>
 
@@ -87,7 +87,7 @@ struct ReachExpert {
   double rotation_gain = 0.4, max_rotation = 0.08;
 
   Action act(const Observation& o) const {
-    Action a;
+    Action a(robot::wx250s_action_size);
     a.head<3>() = limit_norm(gain * (reach_target() - o.ee_position), max_step);
     a.segment<3>(3) = rotate_toward(robot::rotation_from_rpy(o.ee_rpy), reach_orientation(), rotation_gain, max_rotation);
     a[6] = 1.0;
@@ -106,7 +106,7 @@ class PlayController {
     if (left_ <= 0) draw();
     --left_;
     for (int i = 0; i < 3; ++i) noise_[i] = 0.7 * noise_[i] + 0.3 * normal_(rng_) * 0.004;
-    Action a;
+    Action a(robot::wx250s_action_size);
     a.head<3>() = limit_norm(gain_ * (target_ - o.ee_position) + noise_, max_step);
     a.segment<3>(3) = rotate_toward(robot::rotation_from_rpy(o.ee_rpy), orientation_, 0.3, max_rotation);
     a[6] = gripper_;

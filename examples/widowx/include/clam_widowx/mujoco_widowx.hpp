@@ -1,12 +1,12 @@
 // clam_widowx/mujoco_widowx.hpp - the MuJoCo WidowX-250-like arm of clam_mujoco behind
 // robot::RobotInterface, so a controller written for the real driver runs on it unchanged.
 //
-// Same conventions as clam/robot/widowx.hpp:
+// Same conventions as clam/robot/arm/widowx.hpp:
 //   - action: [dx dy dz] m, [droll dpitch dyaw] rad applied as R_target <- R(droll, dpitch, dyaw) R_target,
 //     gripper opening 0..1 (absolute); the Cartesian target is kept between commands like the
 //     driver's (so a step cut by a limit is finished later), not re-read from the measured pose;
 //   - observation: Observation{q(6), qd(6), gripper, ee xyz, ee rpy}, to_vector() 19 values;
-//   - safety: every action goes through the driver's own pipeline (command_filter.hpp: size limits,
+//   - safety: every action goes through the driver's own pipeline (clam/robot/arm/command_filter.hpp: size limits,
 //     workspace box, joint limits with margin, tracking and step bounds, tick quantisation) with the
 //     same SafetyConfig defaults.
 // Differences from the real arm (see docs/widowx.md, "The MuJoCo backend"):
@@ -22,12 +22,12 @@
 // Not thread-safe (unlike the driver, it has no monitor thread): use it from one thread.
 #pragma once
 
+#include <clam/robot/arm/command_filter.hpp>
+#include <clam/robot/arm/wx250s_kinematics.hpp>
 #include <clam/robot/robot_interface.hpp>
 #include <clam/robot/safety.hpp>
-#include <clam/robot/wx250s_kinematics.hpp>
 
 #include "clam_mujoco/widowx.hpp"
-#include "clam_widowx/command_filter.hpp"
 
 #include <array>
 #include <memory>
@@ -35,6 +35,23 @@
 #include <vector>
 
 namespace clam::widowx {
+
+// The driver's pipeline and types (clam/robot/arm/command_filter.hpp), used here as they are.
+using robot::Action;
+using robot::ArmCommand;
+using robot::ArmState;
+using robot::FkFunction;
+using robot::IkResult;
+using robot::JointLimiter;
+using robot::Joints6;
+using robot::Pose;
+using robot::SafetyConfig;
+using robot::TickLimits;
+using robot::bounded_lead;
+using robot::filter_action;
+using robot::format_values;
+using robot::safe_joint_goal;
+using robot::wx250s_limiter;
 
 struct MujocoWidowXConfig {
   double control_rate_hz = 5.0;  // simulated seconds per apply_action() = 1 / rate
@@ -68,6 +85,8 @@ class MujocoWidowX final : public robot::RobotInterface {
   robot::Observation observe() override;
   /// Filter the action like the driver, command the joint goal, simulate one control period.
   void apply_action(const Action& action) override;
+  Eigen::Index action_size() const override { return robot::wx250s_action_size; }
+  std::string action_layout() const override { return robot::wx250s_action_layout; }
   std::string name() const override { return "mujoco-wx250s"; }
 
   // ---- like the driver ----

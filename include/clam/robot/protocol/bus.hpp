@@ -1,4 +1,4 @@
-// clam/robot/dynamixel_bus.hpp - a Dynamixel Protocol 2.0 bus client over any Transport.
+// clam/robot/protocol/bus.hpp - a Dynamixel Protocol 2.0 bus client over any Transport.
 //
 // One request, then its status packet(s); failed transactions (CRC error, time-out, reply from the
 // wrong ID, malformed bytes, or the servo reporting that *our* packet had a bad CRC) are retried a
@@ -9,11 +9,11 @@
 // Not thread-safe: one thread at a time (the WidowX driver serializes its threads with a mutex).
 #pragma once
 
-#include <clam/robot/control_table.hpp>
-#include <clam/robot/dynamixel_decoder.hpp>
-#include <clam/robot/dynamixel_packet.hpp>
+#include <clam/robot/protocol/control_table.hpp>
+#include <clam/robot/protocol/decoder.hpp>
+#include <clam/robot/protocol/packet.hpp>
 #include <clam/robot/errors.hpp>
-#include <clam/robot/transport.hpp>
+#include <clam/robot/protocol/transport.hpp>
 
 #include <algorithm>
 #include <array>
@@ -77,7 +77,7 @@ class DynamixelBus {
  public:
   explicit DynamixelBus(Transport& transport, BusOptions options = {})
       : t_(transport), opt_(options), decoder_(options.max_packet_length) {
-    if (opt_.retries < 0) throw std::invalid_argument("BusOptions::retries must be >= 0, got " + std::to_string(opt_.retries));
+    if (opt_.retries < 0) throw clam::ConfigError("BusOptions::retries must be >= 0, got " + std::to_string(opt_.retries));
   }
 
   // ---- single-servo instructions ----------------------------------------------------------------

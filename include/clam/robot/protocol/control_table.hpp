@@ -1,4 +1,4 @@
-// clam/robot/control_table.hpp - the control table items of X-series servos (XM430 / XL430,
+// clam/robot/protocol/control_table.hpp - the control table items of X-series servos (XM430 / XL430,
 // Protocol 2.0) that the WidowX driver and the simulated bus use.
 //
 // A Register carries its size and name so that every error message can name the field.

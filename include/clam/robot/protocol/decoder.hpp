@@ -1,4 +1,4 @@
-// clam/robot/dynamixel_decoder.hpp - a streaming decoder for Dynamixel Protocol 2.0 packets.
+// clam/robot/protocol/decoder.hpp - a streaming decoder for Dynamixel Protocol 2.0 packets.
 //
 // Bytes arrive from a serial line in arbitrary pieces: a packet may be split across reads, preceded
 // by noise, truncated, or corrupted. The decoder buffers bytes and frames packets by header and
@@ -7,7 +7,7 @@
 // next call: the decoder always makes progress and never needs to be reset after an exception.
 #pragma once
 
-#include <clam/robot/dynamixel_packet.hpp>
+#include <clam/robot/protocol/packet.hpp>
 
 #include <algorithm>
 #include <cstdint>

@@ -1,4 +1,4 @@
-// clam/robot/sim_servo.hpp - one simulated X-series servo: a control table with the access rules of
+// clam/robot/testing/sim_servo.hpp - one simulated X-series servo: a control table with the access rules of
 // the real one (EEPROM locked while torque is on, read-only items, whole items only, goal inside
 // the position limits), and a motion model that moves Present Position toward Goal Position over
 // time, honouring the profile roughly (time-based or velocity-based), PWM and velocity modes.
@@ -6,8 +6,8 @@
 // No I/O here: SimServoBus (sim_servo_bus.hpp) puts servos on a pseudo-terminal.
 #pragma once
 
-#include <clam/robot/control_table.hpp>
-#include <clam/robot/dynamixel_packet.hpp>
+#include <clam/robot/protocol/control_table.hpp>
+#include <clam/robot/protocol/packet.hpp>
 #include <clam/robot/errors.hpp>
 
 #include <algorithm>

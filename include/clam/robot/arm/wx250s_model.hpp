@@ -1,8 +1,9 @@
-// clam/robot/wx250s_model.hpp - the fixed facts of the WidowX 250 6-DOF (wx250s): joints, servo IDs,
+// clam/robot/arm/wx250s_model.hpp - the fixed facts of the WidowX 250 6-DOF (wx250s): joints, servo IDs,
 // joint limits and the tick <-> radian conversion.
 #pragma once
 
-#include <clam/robot/control_table.hpp>
+#include <clam/robot/errors.hpp>
+#include <clam/robot/protocol/control_table.hpp>
 
 #include <array>
 #include <cmath>
@@ -40,8 +41,19 @@ inline constexpr std::size_t wx250s_arm_dof = wx250s_arm_joints.size();
 inline constexpr double wx250s_finger_min_m = 0.015;
 inline constexpr double wx250s_finger_max_m = 0.037;
 
+/// The arm's action (RobotInterface): 7 numbers, BridgeData V2 convention (robot_interface.hpp).
+inline constexpr long wx250s_action_size = 7;
+inline constexpr const char* wx250s_action_layout = "dx dy dz droll dpitch dyaw gripper";
+
 /// Every servo ID on the arm: the 7 commanded ones and the 2 shadows.
 inline constexpr std::array<std::uint8_t, 9> wx250s_all_ids = {1, 2, 3, 4, 5, 6, 7, 8, 9};
+/// The servos that are sent goals: the six arm joints' in kinematic order, then the gripper.
+inline constexpr std::array<std::uint8_t, 6> wx250s_arm_ids = {1, 2, 4, 6, 7, 8};
+inline constexpr std::array<std::uint8_t, 7> wx250s_commanded_ids = {1, 2, 4, 6, 7, 8, 9};
+/// The shadows, their primaries (their Secondary ID) and the arm joint they share.
+inline constexpr std::array<std::uint8_t, 2> wx250s_shadow_ids = {3, 5};
+inline constexpr std::array<std::uint8_t, 2> wx250s_shadow_primaries = {2, 4};
+inline constexpr std::array<long, 2> wx250s_shadow_joints = {1, 2};
 
 /// rad = (tick - 2048) * 2 pi / 4096
 inline constexpr double ticks_to_rad(std::int32_t ticks) noexcept {
@@ -52,7 +64,7 @@ inline constexpr double ticks_to_rad(std::int32_t ticks) noexcept {
 /// would overflow the 32-bit register) - such a value must never reach a servo.
 inline std::int32_t rad_to_ticks(double rad) {
   if (!std::isfinite(rad) || std::abs(rad) > 1000.0 * 2.0 * pi)
-    throw std::domain_error("joint angle " + std::to_string(rad) + " rad cannot be converted to servo ticks");
+    throw SafetyViolation("joint angle " + std::to_string(rad) + " rad cannot be converted to servo ticks; nothing sent");
   return static_cast<std::int32_t>(std::lround(rad * ticks_per_rad)) + tick_center;
 }
 

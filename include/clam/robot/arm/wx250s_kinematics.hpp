@@ -1,4 +1,4 @@
-// clam/robot/wx250s_kinematics.hpp - forward kinematics, geometric Jacobian and damped-least-squares
+// clam/robot/arm/wx250s_kinematics.hpp - forward kinematics, geometric Jacobian and damped-least-squares
 // inverse kinematics of the WidowX 250 6-DOF arm, from the public MuJoCo model of the wx250s.
 //
 // Chain (base frame: z up, x forward), each joint at an offset from the previous one:
@@ -15,7 +15,7 @@
 // axes x, then y, then z).
 #pragma once
 
-#include <clam/robot/wx250s_model.hpp>
+#include <clam/robot/arm/wx250s_model.hpp>
 
 #include <Eigen/Dense>
 

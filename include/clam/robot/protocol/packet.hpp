@@ -1,4 +1,4 @@
-// clam/robot/dynamixel_packet.hpp - Dynamixel Protocol 2.0 packet encoding and instruction builders.
+// clam/robot/protocol/packet.hpp - Dynamixel Protocol 2.0 packet encoding and instruction builders.
 //
 // Wire format:  FF FF FD 00 | ID | LEN_L LEN_H | INST | params... | CRC_L CRC_H
 //   LEN = (stuffed) instruction + params + 2 CRC bytes.
@@ -6,7 +6,7 @@
 //   pattern never appears inside a packet. The CRC covers the stuffed bytes from the header on.
 #pragma once
 
-#include <clam/robot/dynamixel_crc.hpp>
+#include <clam/robot/protocol/crc.hpp>
 #include <clam/robot/errors.hpp>
 
 #include <algorithm>
@@ -132,7 +132,7 @@ inline std::vector<std::uint8_t> unstuff(std::span<const std::uint8_t> stuffed, 
 inline std::vector<std::uint8_t> encode_packet(std::uint8_t id, std::uint8_t instruction,
                                                std::span<const std::uint8_t> params) {
   if (id > max_unicast_id && id != broadcast_id)
-    throw std::invalid_argument("Dynamixel ID " + std::to_string(id) + " is not valid (0-252 or 254 broadcast)");
+    throw clam::ConfigError("Dynamixel ID " + std::to_string(id) + " is not valid (0-252 or 254 broadcast)");
   std::vector<std::uint8_t> body;
   body.reserve(params.size() + 1);
   body.push_back(instruction);
@@ -147,7 +147,7 @@ inline std::vector<std::uint8_t> encode_packet(std::uint8_t id, std::uint8_t ins
   stuff_into(out, body);
   const std::size_t length = out.size() - 7 + 2;
   if (length > 0xFFFF)
-    throw std::invalid_argument("Dynamixel packet for ID " + std::to_string(id) + " too long (" +
+    throw clam::ConfigError("Dynamixel packet for ID " + std::to_string(id) + " too long (" +
                                 std::to_string(length) + " > 65535)");
   out[5] = static_cast<std::uint8_t>(length & 0xFF);
   out[6] = static_cast<std::uint8_t>(length >> 8);
@@ -197,7 +197,7 @@ inline std::vector<std::uint8_t> le_bytes(std::uint32_t value, std::size_t size)
 namespace detail {
 inline void check_unicast(std::uint8_t id, const char* what) {
   if (id > max_unicast_id)
-    throw std::invalid_argument(std::string(what) + ": servo ID " + std::to_string(id) +
+    throw clam::ConfigError(std::string(what) + ": servo ID " + std::to_string(id) +
                                 " is not a unicast ID (0-252)");
 }
 inline void check_unique(std::span<const std::uint8_t> ids, const char* what) {
@@ -205,7 +205,7 @@ inline void check_unique(std::span<const std::uint8_t> ids, const char* what) {
     check_unicast(ids[i], what);
     for (std::size_t j = 0; j < i; ++j)
       if (ids[i] == ids[j])
-        throw std::invalid_argument(std::string(what) + ": servo ID " + std::to_string(ids[i]) + " listed twice");
+        throw clam::ConfigError(std::string(what) + ": servo ID " + std::to_string(ids[i]) + " listed twice");
   }
 }
 }  // namespace detail
@@ -264,7 +264,7 @@ inline std::vector<std::uint8_t> make_sync_write(std::uint16_t address, std::uin
   put_u16(p, length);
   for (const auto& it : items) {
     if (it.data.size() != length)
-      throw std::invalid_argument("Sync Write at address " + std::to_string(address) + ": servo ID " +
+      throw clam::ConfigError("Sync Write at address " + std::to_string(address) + ": servo ID " +
                                   std::to_string(it.id) + " has " + std::to_string(it.data.size()) +
                                   " data bytes, the length is " + std::to_string(length));
     p.push_back(it.id);
@@ -304,7 +304,7 @@ inline std::vector<std::uint8_t> make_bulk_write(std::span<const BulkWriteItem> 
   detail::check_unique(ids, "Bulk Write");
   std::vector<std::uint8_t> p;
   for (const auto& it : items) {
-    if (it.data.size() > 0xFFFF) throw std::invalid_argument("Bulk Write: data too long for ID " + std::to_string(it.id));
+    if (it.data.size() > 0xFFFF) throw clam::ConfigError("Bulk Write: data too long for ID " + std::to_string(it.id));
     p.push_back(it.id);
     put_u16(p, it.address);
     put_u16(p, static_cast<std::uint16_t>(it.data.size()));

@@ -1,4 +1,4 @@
-// clam/robot/transport.hpp - the byte transport a Dynamixel bus runs over.
+// clam/robot/protocol/transport.hpp - the byte transport a Dynamixel bus runs over.
 //
 // SerialPort implements it for a real U2D2 (or the simulator's pseudo-terminal); anything else that
 // moves bytes (a TCP bridge, a recorded log) can plug into DynamixelBus the same way.

@@ -1,4 +1,4 @@
-// clam/robot/dynamixel_crc.hpp - the CRC-16 of Dynamixel Protocol 2.0.
+// clam/robot/protocol/crc.hpp - the CRC-16 of Dynamixel Protocol 2.0.
 //
 // CRC-16/BUYPASS: polynomial 0x8005, initial value 0, no reflection, no final xor.
 // Check value: crc16("123456789") == 0xFEE8.

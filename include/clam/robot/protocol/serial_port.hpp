@@ -1,4 +1,4 @@
-// clam/robot/serial_port.hpp - a POSIX serial port in raw mode (termios), for the U2D2 adapter.
+// clam/robot/protocol/serial_port.hpp - a POSIX serial port in raw mode (termios), for the U2D2 adapter.
 //
 // Raw 8N1, no flow control, no echo, non-blocking descriptor with poll() for read time-outs, an
 // advisory exclusive lock so two programs never drive the same bus. Every error names the device
@@ -6,7 +6,7 @@
 #pragma once
 
 #include <clam/robot/errors.hpp>
-#include <clam/robot/transport.hpp>
+#include <clam/robot/protocol/transport.hpp>
 
 #include <cerrno>
 #include <chrono>
@@ -73,7 +73,7 @@ inline speed_t baud_to_speed(int baud) {
     case 4000000: return B4000000;
 #endif
     default:
-      throw std::invalid_argument("baud rate " + std::to_string(baud) +
+      throw clam::ConfigError("baud rate " + std::to_string(baud) +
                                   " is not supported by termios here (Dynamixel uses 57600 or 1000000..4000000)");
   }
 }
