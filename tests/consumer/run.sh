@@ -4,8 +4,9 @@
 #   run.sh <clam source dir> <work dir> [install]  cmake --install clam into <work dir>/prefix, then a
 #                                                  project doing find_package(clam CONFIG REQUIRED)
 #   run.sh <clam source dir> <work dir> subdir     tests/consumer_subdir: add_subdirectory(<clam source>)
-# Both use clam::clam and nothing else, and both check in the consumer's compile commands that
-# clam passes on C++20 but no warning, optimisation or sanitizer flags.
+# Both use clam::clam (main.cpp) and clam::robot (robot_main.cpp) and nothing else, and both check in
+# the consumer's compile commands that clam passes on C++20 but no warning, optimisation or sanitizer
+# flags.
 set -euo pipefail
 
 [ $# -ge 2 ] || { echo "usage: $0 <clam source dir> <work dir> [install|subdir]" >&2; exit 2; }
@@ -21,13 +22,13 @@ unset CXXFLAGS CPPFLAGS LDFLAGS CMAKE_BUILD_TYPE CMAKE_PREFIX_PATH || true
 rm -rf "$work"
 mkdir -p "$work"
 
-# Fails if the consumer's compile command for main.cpp carries flags that came from clam.
+# Fails if the consumer's compile command for SOURCE (default main.cpp) carries flags that came from clam.
 check_flags() {
-  local db=$1
+  local db=$1 source=${2:-main.cpp}
   [ -f "$db" ] || { echo "FAIL: $db not written" >&2; exit 1; }
   local cmd
-  cmd=$(grep -E '"command"' "$db" | grep 'consumer/main.cpp' || true)
-  [ -n "$cmd" ] || { echo "FAIL: no compile command for main.cpp in $db" >&2; exit 1; }
+  cmd=$(grep -E '"command"' "$db" | grep "consumer/$source" || true)
+  [ -n "$cmd" ] || { echo "FAIL: no compile command for $source in $db" >&2; exit 1; }
   echo "consumer compile command: $cmd"
   if grep -Eq -- '-std=(gnu|c)\+\+(20|2a|23|2b)' <<<"$cmd"; then :; else
     echo "FAIL: clam::clam did not pass on C++20" >&2; exit 1
@@ -49,6 +50,7 @@ case "$mode" in
       { cat "$work/clam-configure.log"; exit 1; }
     cmake --install "$work/clam-build" --prefix "$work/prefix" >"$work/install.log" || { cat "$work/install.log"; exit 1; }
     for f in include/clam/clam.hpp include/clam/core/layer.hpp include/clam/nn/gradient_check.hpp \
+             include/clam/robot/arm/widowx.hpp include/clam/robot/testing/sim_servo_bus.hpp \
              lib/cmake/clam/clamConfig.cmake lib/cmake/clam/clamConfigVersion.cmake lib/cmake/clam/clamTargets.cmake; do
       [ -f "$work/prefix/$f" ] || { echo "FAIL: $f was not installed" >&2; exit 1; }
     done
@@ -94,17 +96,23 @@ CMAKE
     fi
     cmake --build "$work/consumer-build" -j"$jobs"
     check_flags "$work/consumer-build/compile_commands.json"
+    check_flags "$work/consumer-build/compile_commands.json" robot_main.cpp
     echo "== run the consumer"
     (cd "$work/consumer-build" && ./clam_consumer)
+    echo "== run the clam::robot consumer"
+    (cd "$work/consumer-build" && ./clam_consumer_robot)
     ;;
   subdir)
     echo "== configure tests/consumer_subdir with add_subdirectory($src)"
     cmake -S "$here/../consumer_subdir" -B "$work/subdir-build" -DCLAM_SOURCE_DIR="$src" -DCMAKE_BUILD_TYPE= \
       -DCMAKE_EXPORT_COMPILE_COMMANDS=ON
-    cmake --build "$work/subdir-build" --target clam_consumer_subdir -j"$jobs"
+    cmake --build "$work/subdir-build" --target clam_consumer_subdir clam_consumer_subdir_robot -j"$jobs"
     check_flags "$work/subdir-build/compile_commands.json"
+    check_flags "$work/subdir-build/compile_commands.json" robot_main.cpp
     echo "== run the consumer"
     (cd "$work/subdir-build" && ./clam_consumer_subdir)
+    echo "== run the clam::robot consumer"
+    (cd "$work/subdir-build" && ./clam_consumer_subdir_robot)
     ;;
   *)
     echo "unknown mode '$mode' (install or subdir)" >&2

@@ -21,3 +21,5 @@ endif()
 
 add_executable(clam_consumer_subdir ${CMAKE_CURRENT_SOURCE_DIR}/../consumer/main.cpp)
 target_link_libraries(clam_consumer_subdir PRIVATE clam::clam)
+add_executable(clam_consumer_subdir_robot ${CMAKE_CURRENT_SOURCE_DIR}/../consumer/robot_main.cpp)
+target_link_libraries(clam_consumer_subdir_robot PRIVATE clam::robot)
