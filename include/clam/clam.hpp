@@ -1,6 +1,6 @@
 #pragma once
 // The core umbrella: tensors, parameters, layers, losses, optimizers, checkpoints.
-// Optional parts are included on their own: <clam/robot/...> (WidowX driver),
+// Optional parts are included on their own: <clam/robot/...> (WidowX driver, the clam::robot target),
 // <clam/data/...> (xtensor .npy data sets), <clam/models/...>, <clam/train/...>, <clam/control/...>.
 #include "core/context.hpp"
 #include "core/error.hpp"

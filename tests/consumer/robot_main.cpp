@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cstdio>
 #include <memory>
+#include <thread>
 
 int main() {
   using namespace clam::robot;
@@ -33,6 +34,10 @@ int main() {
     Joints6 q = arm.last_goal();
     q[0] += 0.05;
     arm.command_joints(q);
+    // A Sync Write has no reply: give the simulator's thread a moment to take it.
+    const auto deadline = std::chrono::steady_clock::now() + 2s;
+    while (sim.state(1).goal_position != rad_to_ticks(arm.last_goal()[0]) && std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(5ms);
     expect(sim.state(1).goal_position == rad_to_ticks(arm.last_goal()[0]), "the waist servo received the goal the driver sent");
     arm.disable_torque();
     bool off = true;

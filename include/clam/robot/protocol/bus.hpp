@@ -112,13 +112,9 @@ class DynamixelBus {
       for (;;) {
         std::optional<Packet> p;
         try {
-          p = decoder_.next();
-        } catch (const CrcError&) {
-          ++stats_.crc_errors;
-          continue;
-        } catch (const MalformedPacketError&) {
-          ++stats_.malformed;
-          continue;
+          p = next_packet();
+        } catch (const ProtocolError&) {
+          continue;  // counted; a scan skips it
         }
         if (!p) break;
         if (p->instruction != static_cast<std::uint8_t>(Instruction::status) || p->params.size() != 4) continue;
@@ -154,19 +150,7 @@ class DynamixelBus {
   std::uint32_t read_u32(std::uint8_t id, std::uint16_t address) { return get_le(read(id, address, 4)); }
 
   void write(std::uint8_t id, std::uint16_t address, std::span<const std::uint8_t> data) {
-    const auto pkt = make_write(id, address, data);
-    const std::string what = "Write of " + std::to_string(data.size()) + " bytes at address " + std::to_string(address);
-    if (id == broadcast_id || !opt_.expect_write_status) {  // no status packet comes back
-      ++stats_.transactions;
-      begin_transaction();
-      t_.write(pkt);
-      return;
-    }
-    transact(what, [&] {
-      send(pkt);
-      receive_status(id, what);
-      return 0;
-    });
+    send_acknowledged(id, make_write(id, address, data), "Write of " + std::to_string(data.size()) + " bytes at address " + std::to_string(address));
   }
 
   void write(std::uint8_t id, const Register& r, std::uint32_t value) {
@@ -184,35 +168,10 @@ class DynamixelBus {
 
   /// Reg Write: stage a write, executed by action().
   void reg_write(std::uint8_t id, std::uint16_t address, std::span<const std::uint8_t> data) {
-    const auto pkt = make_reg_write(id, address, data);
-    const std::string what = "Reg Write at address " + std::to_string(address);
-    if (id == broadcast_id || !opt_.expect_write_status) {
-      ++stats_.transactions;
-      begin_transaction();
-      t_.write(pkt);
-      return;
-    }
-    transact(what, [&] {
-      send(pkt);
-      receive_status(id, what);
-      return 0;
-    });
+    send_acknowledged(id, make_reg_write(id, address, data), "Reg Write at address " + std::to_string(address));
   }
 
-  void action(std::uint8_t id = broadcast_id) {
-    const auto pkt = make_action(id);
-    if (id == broadcast_id || !opt_.expect_write_status) {
-      ++stats_.transactions;
-      begin_transaction();
-      t_.write(pkt);
-      return;
-    }
-    transact("Action", [&] {
-      send(pkt);
-      receive_status(id, "Action");
-      return 0;
-    });
-  }
+  void action(std::uint8_t id = broadcast_id) { send_acknowledged(id, make_action(id), "Action"); }
 
   /// Reboot a servo (clears a hardware error; torque comes back off). The servo answers before it
   /// restarts, then ignores the bus for a while: wait before talking to it again.
@@ -332,6 +291,35 @@ class DynamixelBus {
     }
   }
 
+  /// A write-type instruction: waits for (and retries on) the servo's status packet, except where
+  /// none comes back (broadcast, or servos set not to answer writes).
+  void send_acknowledged(std::uint8_t id, const std::vector<std::uint8_t>& pkt, const std::string& what) {
+    if (id == broadcast_id || !opt_.expect_write_status) {
+      ++stats_.transactions;
+      begin_transaction();
+      t_.write(pkt);
+      return;
+    }
+    transact(what, [&] {
+      send(pkt);
+      receive_status(id, what);
+      return 0;
+    });
+  }
+
+  /// The next complete packet from the decoder, if any; a CRC or malformed one is counted, then thrown.
+  std::optional<Packet> next_packet() {
+    try {
+      return decoder_.next();
+    } catch (const CrcError&) {
+      ++stats_.crc_errors;
+      throw;
+    } catch (const MalformedPacketError&) {
+      ++stats_.malformed;
+      throw;
+    }
+  }
+
   void begin_transaction() {
     decoder_.clear();
     t_.flush_input();
@@ -369,16 +357,7 @@ class DynamixelBus {
     std::array<std::uint8_t, 256> buf{};
     for (;;) {
       for (;;) {
-        std::optional<Packet> p;
-        try {
-          p = decoder_.next();
-        } catch (const CrcError&) {
-          ++stats_.crc_errors;
-          throw;
-        } catch (const MalformedPacketError&) {
-          ++stats_.malformed;
-          throw;
-        }
+        std::optional<Packet> p = next_packet();
         if (!p) break;
         if (p->instruction != static_cast<std::uint8_t>(Instruction::status)) {
           ++stats_.ignored_packets;  // our own packet echoed by a half-duplex adapter, or another master
