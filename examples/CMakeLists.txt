@@ -1,4 +1,5 @@
 option(CLAM_BUILD_MUJOCO "Build the MuJoCo examples (needs libmujoco-dev)" ON)
+add_subdirectory(common)
 add_subdirectory(cli)
 if(CLAM_BUILD_MUJOCO AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/mujoco/CMakeLists.txt)
   add_subdirectory(mujoco)

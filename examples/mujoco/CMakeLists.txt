@@ -22,6 +22,7 @@ add_library(clam::mujoco ALIAS clam_mujoco)
 target_include_directories(clam_mujoco PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_features(clam_mujoco PUBLIC cxx_std_20)
 target_link_libraries(clam_mujoco PUBLIC clam::clam mujoco::mujoco Threads::Threads PRIVATE clam_dev_flags)
+target_link_libraries(clam_mujoco INTERFACE clam_examples_common)  # for clam_mujoco/png.hpp (libpng); its own sources need none
 
 # Rendering is optional at build time: without EGL, Renderer throws a clear error at run time.
 if(OpenGL_EGL_FOUND AND TARGET OpenGL::EGL AND TARGET OpenGL::OpenGL)
