@@ -2,7 +2,7 @@
 find_package(Threads REQUIRED)
 foreach(tool clam_train clam_annotate clam_make_synthetic)
   add_executable(${tool} ${tool}.cpp)
-  target_link_libraries(${tool} PRIVATE clam::clam clam_dev_flags Threads::Threads)
+  target_link_libraries(${tool} PRIVATE clam::clam clam_examples_common clam_dev_flags Threads::Threads)
   string(REPLACE "_" "-" exe ${tool})
   set_target_properties(${tool} PROPERTIES OUTPUT_NAME ${exe})
 endforeach()

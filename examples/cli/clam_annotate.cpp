@@ -7,26 +7,24 @@
 #include <clam/train/methods.hpp>
 
 #include <cstdio>
-#include <filesystem>
-#include <iostream>
 
-#include "options.hpp"
+#include "common/tool_main.hpp"
 #include "run_output.hpp"
 
 using namespace clam;
 
 int main(int argc, char** argv) {
-  const char* usage = "usage: clam-annotate --model OUT/lam.ckpt --data DIR --out DIR\n";
-  cli::Options opt({"model", "data", "out"}, {"help"});
-  try {
-    opt.parse(argc, argv);
-    if (opt.has("help")) {
-      std::cout << usage;
-      return 0;
-    }
-    cli::RunOutput out(opt.required("out"), "clam-annotate", {"latents.npy", "decoded_actions.npy", "transition_index.npy"});
-    const auto annot = load_latent_annotator(opt.required("model"));
-    const auto data = TrajectoryDataset<float>::load(opt.required("data"), ActionsOnLoad::ignore);
+  tools::Tool tool("clam-annotate",
+                   "Labels every transition of a data set with a latent action model's latents and decoded actions:\n"
+                   "  OUT/latents.npy (n, latent_dim), OUT/decoded_actions.npy (n, act_dim), OUT/transition_index.npy (n, 2)");
+  std::string model, data_dir, out_dir;
+  tool.app().add_option("--model", model, "a latent action model (clam-train's OUT/lam.ckpt)")->required();
+  tool.app().add_option("--data", data_dir, "the data set to annotate (docs/data-format.md; actions are ignored)")->required();
+  tool.app().add_option("--out", out_dir, "output directory, replaced as one unit")->required();
+  return tool.run(argc, argv, [&] {
+    cli::RunOutput out(out_dir, "clam-annotate", {"latents.npy", "decoded_actions.npy", "transition_index.npy"});
+    const auto annot = load_latent_annotator(model);
+    const auto data = TrajectoryDataset<float>::load(data_dir, ActionsOnLoad::ignore);
     Mat<float> z, a;
     annot->annotate(data, z, a);  // validates the data against the model before anything is written
     out.begin();
@@ -43,11 +41,5 @@ int main(int argc, char** argv) {
     std::printf("annotated %lld transitions: %s/latents.npy (%lld x %lld), decoded_actions.npy, transition_index.npy\n",
                 (long long)z.cols(), out.dir().c_str(), (long long)z.cols(), (long long)z.rows());
     return 0;
-  } catch (const cli::UsageError& e) {
-    std::fprintf(stderr, "clam-annotate: %s\n%s", e.what(), usage);
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "clam-annotate: error: %s\n", e.what());
-    return 1;
-  }
+  });
 }

@@ -5,37 +5,32 @@
 #include <clam/data/linear_system.hpp>
 
 #include <cstdio>
-#include <iostream>
 
-#include "options.hpp"
+#include "common/tool_main.hpp"
 
 using namespace clam;
 
 int main(int argc, char** argv) {
-  const char* usage =
-      "usage: clam-make-synthetic --out DIR [--unlabeled-episodes 200] [--labeled-episodes 30] [--expert-episodes 20]\n"
-      "                           [--length 50] [--obs-dim 8] [--act-dim 3] [--seed 42]\n";
-  cli::Options opt({"out", "unlabeled-episodes", "labeled-episodes", "expert-episodes", "length", "obs-dim", "act-dim", "seed"}, {"help"});
-  try {
-    opt.parse(argc, argv);
-    if (opt.has("help")) {
-      std::cout << usage;
-      return 0;
-    }
-    const std::string out = opt.required("out");
-    const auto seed = static_cast<std::uint64_t>(opt.integer("seed", 42, 0, 1ll << 62));
-    LinearSystem sys(seed, opt.integer("obs-dim", 8, 1, 4096), opt.integer("act-dim", 3, 1, 1024));
-    const Index len = opt.integer("length", 50, 2, 1000000);
-    sys.episodes(opt.integer("unlabeled-episodes", 200, 1, 10000000), len, seed + 1, false).save(out + "/unlabeled");
-    sys.episodes(opt.integer("labeled-episodes", 30, 1, 10000000), len, seed + 2, true).save(out + "/labeled");
-    sys.episodes(opt.integer("expert-episodes", 20, 1, 10000000), len, seed + 3, true, true).save(out + "/expert");
+  tools::Tool tool("clam-make-synthetic",
+                   "Writes OUT/unlabeled, OUT/labeled and OUT/expert: data sets of a synthetic linear system o' = A o + B a + noise");
+  CLI::App& app = tool.app();
+  std::string out;
+  std::uint64_t seed = 42;
+  Index unlabeled = 200, labeled = 30, expert = 20, length = 50, obs_dim = 8, act_dim = 3;
+  app.add_option("--out", out, "output directory")->required();
+  app.add_option("--unlabeled-episodes", unlabeled, "episodes of the action-free set")->check(tools::in_range<Index>(1, 10000000));
+  app.add_option("--labeled-episodes", labeled, "episodes of the labelled set")->check(tools::in_range<Index>(1, 10000000));
+  app.add_option("--expert-episodes", expert, "episodes of the expert set")->check(tools::in_range<Index>(1, 10000000));
+  app.add_option("--length", length, "steps per episode")->check(tools::in_range<Index>(2, 1000000));
+  app.add_option("--obs-dim", obs_dim, "observation size")->check(tools::in_range<Index>(1, 4096));
+  app.add_option("--act-dim", act_dim, "action size")->check(tools::in_range<Index>(1, 1024));
+  app.add_option("--seed", seed, "seed")->check(tools::in_range<std::uint64_t>(0, std::uint64_t(1) << 62));
+  return tool.run(argc, argv, [&] {
+    LinearSystem sys(seed, obs_dim, act_dim);
+    sys.episodes(unlabeled, length, seed + 1, false).save(out + "/unlabeled");
+    sys.episodes(labeled, length, seed + 2, true).save(out + "/labeled");
+    sys.episodes(expert, length, seed + 3, true, true).save(out + "/expert");
     std::printf("wrote %s/{unlabeled,labeled,expert}\n", out.c_str());
     return 0;
-  } catch (const cli::UsageError& e) {
-    std::fprintf(stderr, "clam-make-synthetic: %s\n%s", e.what(), usage);
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "clam-make-synthetic: error: %s\n", e.what());
-    return 1;
-  }
+  });
 }

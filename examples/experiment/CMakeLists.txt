@@ -2,7 +2,7 @@
 find_package(Threads REQUIRED)
 add_executable(clam_experiment experiment_main.cpp)
 set_target_properties(clam_experiment PROPERTIES OUTPUT_NAME clam-experiment)
-target_link_libraries(clam_experiment PRIVATE clam_mujoco clam::clam clam_dev_flags Threads::Threads)
+target_link_libraries(clam_experiment PRIVATE clam_mujoco clam::clam clam_examples_common clam_dev_flags Threads::Threads)
 target_include_directories(clam_experiment PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/examples)
 
 # A tiny end-to-end run (seconds of training): data generation, two methods, evaluation, outputs.

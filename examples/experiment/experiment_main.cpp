@@ -14,13 +14,15 @@
 #include <iostream>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <sstream>
 #include <thread>
 
 #include <clam/train/methods.hpp>
 
 #include "bar_chart.hpp"
-#include "cli/options.hpp"
+#include "common/episode_split.hpp"
+#include "common/tool_main.hpp"
 #include "clam_mujoco/datagen.hpp"
 #include "clam_mujoco/evaluate.hpp"
 #include "clam_mujoco/tasks.hpp"
@@ -31,30 +33,10 @@ using clam::Index;
 
 namespace {
 
-const char* kUsage = R"(usage: clam-experiment [options]
-
-Runs the paper's comparison on the MuJoCo tasks: data generation (cached), training of every
+const char* kDescription = R"(Runs the paper's comparison on the MuJoCo tasks: data generation (cached), training of every
 method for every seed, evaluation, and a Table-1-shaped summary.
-  --out DIR          output directory (default runs/experiment)
-  --scale S          small (default: minutes on 2 cores) or paper (the paper's data and network sizes)
-  --tasks LIST       comma-separated tasks (default: all; see --list)
-  --methods LIST     comma-separated methods (default: bc,lapo,lapa,dynamo,vpt,clam-mlp,bc-expert;
-                     also clam-transformer, clam-mlp-nojt, vq-jt; see --list)
-  --seeds N          training seeds per method and task (default 3)
-  --rollouts N       evaluation rollouts per seed (default 50)
-  --lam-steps N --policy-steps N --idm-steps N --hidden N --latent-dim N   override the scale's values
-  --data-root DIR    data cache (default runs/data/<scale>, or runs/data/<scale>-labeled-R-P-M
-                     with --labeled-mix)
-  --labeled-mix R,P,M  behaviour fractions of D_labeled: random, play, medium (default 0.3,0.4,0.3;
-                     never expert), e.g. 0.5,0.5,0 for task-agnostic data only
-  --threads N        parallel training jobs (default: all cores)
-  --ablation         run the ablations instead (quantisation x joint training, latent size,
-                     labelled-set size) on the manipulation tasks unless --tasks is given
-  --list             list tasks and methods
-  --quiet            fewer progress lines
 Outputs in --out: results.csv (method,task,seed,metric,score), decoding.csv, table.md, chart.png
-(ablation: ablation.csv, ablation_table.md, ablation_*.png).
-)";
+(ablation: ablation.csv, ablation_table.md, ablation_*.png).)";
 
 std::string display(const std::string& m) {
   static const std::map<std::string, std::string> names = {
@@ -107,7 +89,7 @@ Scale make_scale(const std::string& name) {
     m.idm_steps = m.policy_steps = 20000;
     m.warmup_steps = 2500;
   } else {
-    throw clam::cli::UsageError("--scale must be small or paper (got '" + name + "')");
+    throw clam::tools::UsageError("--scale must be small or paper (got '" + name + "')");
   }
   return s;
 }
@@ -155,31 +137,52 @@ double stderr_of(const std::vector<double>& v) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  clam::cli::Options opt({"out", "scale", "tasks", "methods", "seeds", "rollouts", "data-root", "threads", "lam-steps", "policy-steps",
-                          "idm-steps", "hidden", "latent-dim", "labeled-mix"},
-                         {"ablation", "quiet", "list", "help"});
-  try {
-    opt.parse(argc, argv);
-    if (opt.has("help")) {
-      std::cout << kUsage;
-      return 0;
-    }
-    if (opt.has("list")) {
+  clam::tools::Tool tool("clam-experiment", kDescription);
+  CLI::App& app = tool.app();
+  std::string scale_name = "small", tasks_opt, methods_opt, labeled_mix;
+  std::optional<std::string> out_opt, data_root_opt;
+  int seeds = 3, rollouts = 50, threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  std::optional<std::int64_t> lam_steps, policy_steps, idm_steps;
+  std::optional<Index> hidden, latent_dim;
+  bool ablation = false, quiet = false, list = false;
+  using clam::tools::in_range;
+  app.add_option("--out", out_opt, "output directory (default runs/experiment, or runs/ablation with --ablation)");
+  app.add_option("--scale", scale_name, "small (minutes on 2 cores) or paper (the paper's data and network sizes)")
+      ->check(CLI::IsMember({"small", "paper"}));
+  app.add_option("--tasks", tasks_opt, "comma-separated tasks (default: all; see --list)");
+  app.add_option("--methods", methods_opt,
+                 "comma-separated methods (default: bc,lapo,lapa,dynamo,vpt,clam-mlp,bc-expert; also clam-transformer, clam-mlp-nojt, "
+                 "vq-jt; see --list)");
+  app.add_option("--seeds", seeds, "training seeds per method and task")->check(in_range(1, 100));
+  app.add_option("--rollouts", rollouts, "evaluation rollouts per seed")->check(in_range(1, 100000));
+  app.add_option("--lam-steps", lam_steps, "override the scale's stage-1 updates")->check(in_range<std::int64_t>(0, 100000000));
+  app.add_option("--policy-steps", policy_steps, "override the scale's policy updates")->check(in_range<std::int64_t>(0, 100000000));
+  app.add_option("--idm-steps", idm_steps, "override the scale's VPT inverse-dynamics updates")->check(in_range<std::int64_t>(0, 100000000));
+  app.add_option("--hidden", hidden, "override the scale's hidden width")->check(in_range<Index>(1, 65536));
+  app.add_option("--latent-dim", latent_dim, "override the scale's latent size")->check(in_range<Index>(1, 4096));
+  app.add_option("--data-root", data_root_opt, "data cache (default runs/data/<scale>, or runs/data/<scale>-labeled-R-P-M with --labeled-mix)");
+  app.add_option("--labeled-mix", labeled_mix,
+                 "behaviour fractions R,P,M of D_labeled: random, play, medium (default 0.3,0.4,0.3; never expert), e.g. 0.5,0.5,0");
+  app.add_option("--threads", threads, "parallel training jobs (default: all cores)")->check(in_range(1, 256));
+  app.add_flag("--ablation", ablation,
+               "run the ablations instead (quantisation x joint training, latent size, labelled-set size) on the manipulation tasks "
+               "unless --tasks is given");
+  app.add_flag("--list", list, "list tasks and methods");
+  app.add_flag("--quiet", quiet, "fewer progress lines");
+  return tool.run(argc, argv, [&]() -> int {
+    if (list) {
       std::cout << "tasks:";
       for (const auto& t : cm::task_names()) std::cout << ' ' << t;
       std::cout << "\nmethods:\n";
       for (const auto& m : clam::method_list()) std::cout << "  " << m.name << " (" << display(m.name) << "): " << m.description << '\n';
       return 0;
     }
-    const std::string scale_name = opt.str("scale", "small");
     Scale scale = make_scale(scale_name);
-    const bool ablation = opt.flag("ablation");
-    const bool quiet = opt.flag("quiet");
-    const fs::path out = opt.str("out", ablation ? "runs/ablation" : "runs/experiment");
+    const fs::path out = out_opt.value_or(ablation ? "runs/ablation" : "runs/experiment");
     std::string data_suffix;
-    if (opt.has("labeled-mix")) {
-      const auto f = split(opt.str("labeled-mix"));
-      if (f.size() != 3) throw clam::cli::UsageError("--labeled-mix: expected three fractions R,P,M, got '" + opt.str("labeled-mix") + "'");
+    if (!labeled_mix.empty()) {
+      const auto f = split(labeled_mix);
+      if (f.size() != 3) throw clam::tools::UsageError("--labeled-mix: expected three fractions R,P,M, got '" + labeled_mix + "'");
       double v[3];
       for (int k = 0; k < 3; ++k) {
         std::size_t used = 0;
@@ -189,23 +192,20 @@ int main(int argc, char** argv) {
           used = 0;
         }
         if (used != f[static_cast<std::size_t>(k)].size() || !(v[k] >= 0.0 && v[k] <= 1.0))
-          throw clam::cli::UsageError("--labeled-mix: '" + f[static_cast<std::size_t>(k)] + "' is not a fraction in [0, 1]");
+          throw clam::tools::UsageError("--labeled-mix: '" + f[static_cast<std::size_t>(k)] + "' is not a fraction in [0, 1]");
       }
-      if (v[0] + v[1] + v[2] <= 0.0) throw clam::cli::UsageError("--labeled-mix: the fractions sum to 0");
+      if (v[0] + v[1] + v[2] <= 0.0) throw clam::tools::UsageError("--labeled-mix: the fractions sum to 0");
       scale.data.labeled_mix = {v[0], v[1], v[2], 0.0};
       data_suffix = "-labeled-" + f[0] + "-" + f[1] + "-" + f[2];
     }
-    const fs::path data_root = opt.str("data-root", "runs/data/" + scale_name + data_suffix);
-    const int seeds = static_cast<int>(opt.integer("seeds", 3, 1, 100));
-    const int rollouts = static_cast<int>(opt.integer("rollouts", 50, 1, 100000));
-    const int threads = static_cast<int>(opt.integer("threads", std::max(1u, std::thread::hardware_concurrency()), 1, 256));
+    const fs::path data_root = data_root_opt.value_or("runs/data/" + scale_name + data_suffix);
     auto& mc = scale.method;
-    mc.lam_steps = opt.integer("lam-steps", mc.lam_steps, 0, 100000000);
-    mc.policy_steps = opt.integer("policy-steps", mc.policy_steps, 0, 100000000);
-    mc.idm_steps = opt.integer("idm-steps", mc.idm_steps, 0, 100000000);
-    mc.sizes.latent_dim = opt.integer("latent-dim", mc.sizes.latent_dim, 1, 4096);
-    if (opt.has("hidden")) {
-      const Index h = opt.integer("hidden", 256, 1, 65536);
+    mc.lam_steps = lam_steps.value_or(mc.lam_steps);
+    mc.policy_steps = policy_steps.value_or(mc.policy_steps);
+    mc.idm_steps = idm_steps.value_or(mc.idm_steps);
+    mc.sizes.latent_dim = latent_dim.value_or(mc.sizes.latent_dim);
+    if (hidden) {
+      const Index h = *hidden;
       mc.sizes.idm_hidden = mc.sizes.fdm_hidden = mc.sizes.policy_hidden = {h, h};
       mc.sizes.decoder_hidden = {h, h};
       mc.sizes.decoder_embedding = mc.sizes.policy_embedding = std::max<Index>(1, h / 2);
@@ -213,15 +213,15 @@ int main(int argc, char** argv) {
     mc.log.quiet = true;
 
     std::vector<std::string> tasks;
-    if (opt.has("tasks")) {
-      tasks = split(opt.str("tasks"));
+    if (!tasks_opt.empty()) {
+      tasks = split(tasks_opt);
       for (const auto& t : tasks) cm::make_task(t);  // validates names
     } else {
       for (const auto& t : cm::task_names())
         if (!ablation || !cm::is_locomotion(t)) tasks.push_back(t);
     }
     const std::vector<std::string> methods =
-        opt.has("methods") ? split(opt.str("methods")) : std::vector<std::string>{"bc", "lapo", "lapa", "dynamo", "vpt", "clam-mlp", "bc-expert"};
+        !methods_opt.empty() ? split(methods_opt) : std::vector<std::string>{"bc", "lapo", "lapa", "dynamo", "vpt", "clam-mlp", "bc-expert"};
     for (const auto& m : methods) clam::method_info(m);
     fs::create_directories(out);
 
@@ -295,8 +295,10 @@ int main(int argc, char** argv) {
         const TaskSets& ts = sets.at(j.task);
         const auto tj = std::chrono::steady_clock::now();
         clam::TrajectoryDataset<float> lab = ts.labeled;
-        if (j.labeled_fraction < 1.0)
-          lab = ts.labeled.episodes(0, std::max<Index>(1, Index(j.labeled_fraction * double(ts.labeled.num_episodes()) + 0.5)));
+        if (j.labeled_fraction < 1.0)  // a seeded draw of episodes, not the first ones recorded
+          lab = clam::tools::split_episodes(ts.labeled, std::max<Index>(1, Index(j.labeled_fraction * double(ts.labeled.num_episodes()) + 0.5)),
+                                            j.cfg.seed, "clam-experiment labelled subset")
+                    .drawn;
         auto trained = clam::train_method(j.cfg, {&ts.unlabeled, &lab, &ts.expert, nullptr});
         const auto make_policy = [&]() -> std::unique_ptr<cm::Policy> { return std::make_unique<PolicyAdapter>(*trained.policy); };
         const auto ev = cm::evaluate(ts.task->env_factory(), cm::PolicyFactory(make_policy), rollouts, 1000003ull * (j.seed + 1), 1);
@@ -396,11 +398,5 @@ int main(int argc, char** argv) {
               << (out / (ablation ? "ablation_table.md" : "table.md")).string() << " and chart(s) in " << out.string() << " ("
               << clam::ProgressLog::format_duration(total) << " of training and evaluation)\n";
     return 0;
-  } catch (const clam::cli::UsageError& e) {
-    std::fprintf(stderr, "clam-experiment: %s\n\n%s", e.what(), kUsage);
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "clam-experiment: error: %s\n", e.what());
-    return 1;
-  }
+  });
 }

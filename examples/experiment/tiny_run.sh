@@ -16,4 +16,9 @@ grep -q "(cached)" "$work/second.txt"
 # A malformed option is refused with a message naming it, before any work.
 if "$exe" --labeled-mix 0.5,x,0 --tasks reach-block --out "$work/out3" > "$work/bad.txt" 2>&1; then exit 1; fi
 grep -q "labeled-mix: 'x' is not a fraction" "$work/bad.txt"
+# Out-of-range values are usage errors (exit 2) naming the option.
+set +e
+"$exe" --seeds 0 --tasks reach-block --out "$work/out4" > "$work/bad2.txt" 2>&1; rc=$?
+set -e
+[ $rc -eq 2 ] && grep -q -- "--seeds: 0 is outside \[1, 100\]" "$work/bad2.txt"
 echo "experiment_tiny_end_to_end: OK"

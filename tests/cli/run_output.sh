@@ -24,7 +24,7 @@ test ! -e "$out/runs" || fail "--out's parent created before the inputs were val
 # A run's directory holds exactly its files; a rerun replaces them (the CSVs are not appended to).
 "$train" "${common[@]}" "${small[@]}" --out "$out/runs/a" > /dev/null
 files=$(cd "$out/runs/a" && ls -A | tr '\n' ' ')
-[ "$files" = "lam.ckpt loss-clam-mlp-latent-policy.csv loss.csv policy.ckpt report.json " ] || fail "unexpected files: $files"
+[ "$files" = "lam.ckpt loss-clam-mlp-latent-policy.csv loss-clam-mlp-latent-policy.png loss.csv loss.png policy.ckpt report.json " ] || fail "unexpected files: $files"
 tail -n 1 "$out/runs/a/report.json" | grep -q '^}$' || fail "report.json incomplete"
 rows1=$(cat "$out/runs/a"/loss*.csv | wc -l)
 "$train" "${common[@]}" "${small[@]}" --out "$out/runs/a" > /dev/null

@@ -309,3 +309,18 @@ TEST_CASE("episode lengths that overflow an int64 sum, or exceed the observation
   write_npy(dir + "/episode_lengths.npy", ok.data(), {2});
   CHECK_THROWS_WITH_AS(TrajectoryDataset<float>::load(dir), doctest::Contains("observations.npy"), DataError);
 }
+
+TEST_CASE("select: chosen episodes in the given order, whole, with their actions; out of range is a ShapeError") {
+  const auto d = tagged({3, 4, 2, 5});
+  const auto s = d.select({3, 0});
+  REQUIRE(s.num_episodes() == 2);
+  CHECK(s.episode_length(0) == 5);
+  CHECK(s.episode_length(1) == 3);
+  CHECK(s.observations()(0, 0) == 3000.f);  // episode 3, t = 0
+  CHECK(s.observations()(0, 5) == 0.f);     // episode 0, t = 0
+  CHECK(s.actions()(0, 4) == 4.f);
+  CHECK(d.select({}).num_episodes() == 0);
+  CHECK_THROWS_AS(d.select({4}), ShapeError);
+  CHECK_THROWS_AS(d.select({-1}), ShapeError);
+  CHECK(d.episodes(1, 2).observations() == d.select({1, 2}).observations());
+}

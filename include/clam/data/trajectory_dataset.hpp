@@ -83,8 +83,16 @@ class TrajectoryDataset {
     if (first < 0 || count < 0 || first + count > num_episodes())
       throw ShapeError("TrajectoryDataset::episodes: range [" + std::to_string(first) + ", " + std::to_string(first + count) +
                        ") outside " + std::to_string(num_episodes()) + " episodes");
+    std::vector<Index> which(static_cast<std::size_t>(count));
+    for (Index k = 0; k < count; ++k) which[static_cast<std::size_t>(k)] = first + k;
+    return select(which);
+  }
+  // The given episodes, in the given order, as a new data set (for seeded splits).
+  TrajectoryDataset select(const std::vector<Index>& which) const {
     TrajectoryDataset d(obs_shape_, act_dim_);
-    for (Index e = first; e < first + count; ++e) {
+    for (Index e : which) {
+      if (e < 0 || e >= num_episodes())
+        throw ShapeError("TrajectoryDataset::select: episode " + std::to_string(e) + " outside " + std::to_string(num_episodes()) + " episodes");
       const Mat<T> o = obs_.middleCols(episode_start(e), episode_length(e));
       if (has_actions()) {
         const Mat<T> a = act_.middleCols(episode_start(e), episode_length(e));
