@@ -410,7 +410,7 @@ void load_parameters(const Checkpoint& ck, const std::string& prefix, ParameterS
 template <class Net>
 void check_network(const Checkpoint& ck, const std::string& prefix, const typename Net::Config& cfg) {
   try {
-    Net layout_only(cfg);  // layers hold shapes only until a ParameterSet binds them
+    Net layout_only(cfg);  // its parameters are shapes until a ParameterSet binds (allocates) them
     check_parameters<typename Net::Scalar>(ck, prefix, ParameterSet<typename Net::Scalar>::layout(layout_only));
   } catch (const CheckpointError&) {
     throw;
