@@ -1,7 +1,7 @@
 // The real SerialPort and DynamixelBus against the simulated servo bus on a pseudo-terminal.
-#include <clam/robot/dynamixel_bus.hpp>
-#include <clam/robot/serial_port.hpp>
-#include <clam/robot/sim_servo_bus.hpp>
+#include <clam/robot/protocol/bus.hpp>
+#include <clam/robot/protocol/serial_port.hpp>
+#include <clam/robot/testing/sim_servo_bus.hpp>
 
 #include <doctest/doctest.h>
 
@@ -12,6 +12,7 @@
 #include <thread>
 
 using namespace clam::robot;
+using namespace clam::robot::testing;
 using namespace std::chrono_literals;
 
 namespace {
@@ -55,7 +56,7 @@ TEST_CASE("SerialPort: errors name the device and the errno text") {
     CHECK(contains(e.what(), "/dev/null"));
     CHECK(contains(e.what(), "tcgetattr"));
   }
-  CHECK_THROWS_AS(SerialPort("/dev/null", 123456), std::invalid_argument);
+  CHECK_THROWS_AS(SerialPort("/dev/null", 123456), clam::ConfigError);
   CHECK(baud_to_speed(1'000'000) == B1000000);
 }
 
@@ -112,6 +113,26 @@ TEST_CASE("bus: a missing servo times out after the configured retries, naming i
   }
   CHECK(s.bus.stats().timeouts == 3);
   CHECK(s.bus.stats().retries == 2);
+}
+
+TEST_CASE("bus: a servo missing from a Sync Read is a time-out naming it, not a reply from the next ID") {
+  SimBus s(1);
+  s.sim.set_unresponsive(4, true);
+  const std::vector<std::uint8_t> ids = {1, 2, 3, 4, 5, 6};
+  try {
+    s.bus.sync_read(reg::present_position.address, 4, ids);
+    FAIL("a Sync Read with a silent servo succeeded");
+  } catch (const TimeoutError& e) {
+    CHECK(e.id() == 4);
+    CHECK(contains(e.what(), "servo ID 4"));
+    CHECK(contains(e.what(), "Sync Read"));
+  } catch (const ProtocolError& e) {
+    FAIL("wrong error for a silent servo: " << std::string(e.what()));
+  }
+  CHECK(s.bus.stats().unexpected_ids == 0);
+  // The same for a Bulk Read.
+  const std::vector<BulkReadItem> items = {{2, reg::led.address, 1}, {4, reg::led.address, 1}, {6, reg::led.address, 1}};
+  CHECK_THROWS_AS(s.bus.bulk_read(items), TimeoutError);
 }
 
 TEST_CASE("bus: registers, signed values, and servo-side refusals") {

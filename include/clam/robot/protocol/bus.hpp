@@ -1,4 +1,4 @@
-// clam/robot/dynamixel_bus.hpp - a Dynamixel Protocol 2.0 bus client over any Transport.
+// clam/robot/protocol/bus.hpp - a Dynamixel Protocol 2.0 bus client over any Transport.
 //
 // One request, then its status packet(s); failed transactions (CRC error, time-out, reply from the
 // wrong ID, malformed bytes, or the servo reporting that *our* packet had a bad CRC) are retried a
@@ -9,11 +9,11 @@
 // Not thread-safe: one thread at a time (the WidowX driver serializes its threads with a mutex).
 #pragma once
 
-#include <clam/robot/control_table.hpp>
-#include <clam/robot/dynamixel_decoder.hpp>
-#include <clam/robot/dynamixel_packet.hpp>
+#include <clam/robot/protocol/control_table.hpp>
+#include <clam/robot/protocol/decoder.hpp>
+#include <clam/robot/protocol/packet.hpp>
 #include <clam/robot/errors.hpp>
-#include <clam/robot/transport.hpp>
+#include <clam/robot/protocol/transport.hpp>
 
 #include <algorithm>
 #include <array>
@@ -27,6 +27,11 @@
 
 namespace clam::robot {
 
+/// Transient-error budget of one transaction: it survives up to `retries` bad replies in a row
+/// (corrupt, missing, truncated, from the wrong ID), or a dead line for about
+/// (retries + 1) x timeout + retries x quiet_time (66 ms with timeout 20 ms, 2 retries). What is
+/// left after that is thrown as a ProtocolError; the caller decides how many of those to ride out
+/// (clam-widowx-controller: --max-bus-errors failed ticks in a row, docs/widowx.md).
 struct BusOptions {
   /// How long to wait for each status packet. At 1 Mbps a reply takes well under 1 ms; the rest is
   /// USB latency (1 ms with low_latency, 16 ms without) and the servo's Return Delay Time.
@@ -72,7 +77,7 @@ class DynamixelBus {
  public:
   explicit DynamixelBus(Transport& transport, BusOptions options = {})
       : t_(transport), opt_(options), decoder_(options.max_packet_length) {
-    if (opt_.retries < 0) throw std::invalid_argument("BusOptions::retries must be >= 0, got " + std::to_string(opt_.retries));
+    if (opt_.retries < 0) throw clam::ConfigError("BusOptions::retries must be >= 0, got " + std::to_string(opt_.retries));
   }
 
   // ---- single-servo instructions ----------------------------------------------------------------
@@ -107,13 +112,9 @@ class DynamixelBus {
       for (;;) {
         std::optional<Packet> p;
         try {
-          p = decoder_.next();
-        } catch (const CrcError&) {
-          ++stats_.crc_errors;
-          continue;
-        } catch (const MalformedPacketError&) {
-          ++stats_.malformed;
-          continue;
+          p = next_packet();
+        } catch (const ProtocolError&) {
+          continue;  // counted; a scan skips it
         }
         if (!p) break;
         if (p->instruction != static_cast<std::uint8_t>(Instruction::status) || p->params.size() != 4) continue;
@@ -149,19 +150,7 @@ class DynamixelBus {
   std::uint32_t read_u32(std::uint8_t id, std::uint16_t address) { return get_le(read(id, address, 4)); }
 
   void write(std::uint8_t id, std::uint16_t address, std::span<const std::uint8_t> data) {
-    const auto pkt = make_write(id, address, data);
-    const std::string what = "Write of " + std::to_string(data.size()) + " bytes at address " + std::to_string(address);
-    if (id == broadcast_id || !opt_.expect_write_status) {  // no status packet comes back
-      ++stats_.transactions;
-      begin_transaction();
-      t_.write(pkt);
-      return;
-    }
-    transact(what, [&] {
-      send(pkt);
-      receive_status(id, what);
-      return 0;
-    });
+    send_acknowledged(id, make_write(id, address, data), "Write of " + std::to_string(data.size()) + " bytes at address " + std::to_string(address));
   }
 
   void write(std::uint8_t id, const Register& r, std::uint32_t value) {
@@ -179,35 +168,10 @@ class DynamixelBus {
 
   /// Reg Write: stage a write, executed by action().
   void reg_write(std::uint8_t id, std::uint16_t address, std::span<const std::uint8_t> data) {
-    const auto pkt = make_reg_write(id, address, data);
-    const std::string what = "Reg Write at address " + std::to_string(address);
-    if (id == broadcast_id || !opt_.expect_write_status) {
-      ++stats_.transactions;
-      begin_transaction();
-      t_.write(pkt);
-      return;
-    }
-    transact(what, [&] {
-      send(pkt);
-      receive_status(id, what);
-      return 0;
-    });
+    send_acknowledged(id, make_reg_write(id, address, data), "Reg Write at address " + std::to_string(address));
   }
 
-  void action(std::uint8_t id = broadcast_id) {
-    const auto pkt = make_action(id);
-    if (id == broadcast_id || !opt_.expect_write_status) {
-      ++stats_.transactions;
-      begin_transaction();
-      t_.write(pkt);
-      return;
-    }
-    transact("Action", [&] {
-      send(pkt);
-      receive_status(id, "Action");
-      return 0;
-    });
-  }
+  void action(std::uint8_t id = broadcast_id) { send_acknowledged(id, make_action(id), "Action"); }
 
   /// Reboot a servo (clears a hardware error; torque comes back off). The servo answers before it
   /// restarts, then ignores the bus for a while: wait before talking to it again.
@@ -232,8 +196,9 @@ class DynamixelBus {
       send(pkt);
       std::vector<std::vector<std::uint8_t>> out;
       out.reserve(ids.size());
-      for (std::uint8_t id : ids) {
-        StatusPacket s = receive_status(id, what);
+      for (std::size_t k = 0; k < ids.size(); ++k) {
+        const std::uint8_t id = ids[k];
+        StatusPacket s = receive_status(id, what, ids.subspan(k + 1));
         if (s.params.size() != length)
           throw MalformedPacketError("servo ID " + std::to_string(id) + " answered the " + what + " with " +
                                      std::to_string(s.params.size()) + " data bytes");
@@ -272,8 +237,11 @@ class DynamixelBus {
     return transact("Bulk Read", [&] {
       send(pkt);
       std::vector<std::vector<std::uint8_t>> out;
-      for (const auto& it : items) {
-        StatusPacket s = receive_status(it.id, "Bulk Read");
+      std::vector<std::uint8_t> order;
+      for (const auto& it : items) order.push_back(it.id);
+      for (std::size_t k = 0; k < items.size(); ++k) {
+        const auto& it = items[k];
+        StatusPacket s = receive_status(it.id, "Bulk Read", std::span<const std::uint8_t>(order).subspan(k + 1));
         if (s.params.size() != it.length)
           throw MalformedPacketError("servo ID " + std::to_string(it.id) + " answered a Bulk Read of " +
                                      std::to_string(it.length) + " bytes with " + std::to_string(s.params.size()));
@@ -323,6 +291,35 @@ class DynamixelBus {
     }
   }
 
+  /// A write-type instruction: waits for (and retries on) the servo's status packet, except where
+  /// none comes back (broadcast, or servos set not to answer writes).
+  void send_acknowledged(std::uint8_t id, const std::vector<std::uint8_t>& pkt, const std::string& what) {
+    if (id == broadcast_id || !opt_.expect_write_status) {
+      ++stats_.transactions;
+      begin_transaction();
+      t_.write(pkt);
+      return;
+    }
+    transact(what, [&] {
+      send(pkt);
+      receive_status(id, what);
+      return 0;
+    });
+  }
+
+  /// The next complete packet from the decoder, if any; a CRC or malformed one is counted, then thrown.
+  std::optional<Packet> next_packet() {
+    try {
+      return decoder_.next();
+    } catch (const CrcError&) {
+      ++stats_.crc_errors;
+      throw;
+    } catch (const MalformedPacketError&) {
+      ++stats_.malformed;
+      throw;
+    }
+  }
+
   void begin_transaction() {
     decoder_.clear();
     t_.flush_input();
@@ -349,7 +346,10 @@ class DynamixelBus {
     if (std::find(alerted_.begin(), alerted_.end(), id) == alerted_.end()) alerted_.push_back(id);
   }
 
-  StatusPacket receive_status(std::uint8_t expected_id, const std::string& what) {
+  /// The next status packet, which must come from `expected_id`. In a Sync / Bulk Read the servos
+  /// answer in list order: a reply from one of `later_ids` means `expected_id` never answered, which
+  /// is a time-out of that servo (naming it), not a wrong-ID reply.
+  StatusPacket receive_status(std::uint8_t expected_id, const std::string& what, std::span<const std::uint8_t> later_ids = {}) {
     const auto start = clock::now();
     const auto deadline = start + opt_.timeout;
     std::size_t bytes_seen = 0;
@@ -357,16 +357,7 @@ class DynamixelBus {
     std::array<std::uint8_t, 256> buf{};
     for (;;) {
       for (;;) {
-        std::optional<Packet> p;
-        try {
-          p = decoder_.next();
-        } catch (const CrcError&) {
-          ++stats_.crc_errors;
-          throw;
-        } catch (const MalformedPacketError&) {
-          ++stats_.malformed;
-          throw;
-        }
+        std::optional<Packet> p = next_packet();
         if (!p) break;
         if (p->instruction != static_cast<std::uint8_t>(Instruction::status)) {
           ++stats_.ignored_packets;  // our own packet echoed by a half-duplex adapter, or another master
@@ -380,6 +371,12 @@ class DynamixelBus {
           throw;
         }
         if (s.id != expected_id) {
+          if (std::find(later_ids.begin(), later_ids.end(), s.id) != later_ids.end()) {
+            ++stats_.timeouts;
+            throw TimeoutError(expected_id, std::chrono::duration<double, std::milli>(clock::now() - start).count(), bytes_seen,
+                               what + " (servo ID " + std::to_string(s.id) + ", next in the list, answered first: ID " +
+                                   std::to_string(expected_id) + " did not answer)");
+          }
           ++stats_.unexpected_ids;
           throw UnexpectedIdError(expected_id, s.id);
         }
