@@ -1,7 +1,7 @@
 #pragma once
 // Writes a whole file atomically: a temp file beside it, fsync, rename over the target, fsync of
 // the directory. A crash at any point leaves either the old file or the new one, never a mix.
-// (The same steps as Checkpoint::write, for the other weight formats.)
+// Checkpoint::write and the other weight formats (safetensors) use it.
 #include <cerrno>
 #include <cstdio>
 #include <cstring>

@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "../core/checked_size.hpp"
+#include "atomic_file.hpp"
 #include "../core/error.hpp"
 #include "../core/network.hpp"
 #include "../core/parameters.hpp"
@@ -175,41 +176,7 @@ class Checkpoint {
   }
 
   // Atomic: a crash at any point leaves either the old file or the new one, never a mix.
-  void write(const std::string& path) const {
-    const auto bytes = serialize();
-    const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    if (fd < 0) throw CheckpointError(path + ": cannot create " + tmp + ": " + std::strerror(errno));
-    std::size_t off = 0;
-    while (off < bytes.size()) {
-      const ssize_t n = ::write(fd, bytes.data() + off, bytes.size() - off);
-      if (n < 0) {
-        if (errno == EINTR) continue;
-        const std::string err = std::strerror(errno);
-        ::close(fd);
-        ::unlink(tmp.c_str());
-        throw CheckpointError(path + ": write failed: " + err);
-      }
-      off += static_cast<std::size_t>(n);
-    }
-    if (::fsync(fd) != 0 || ::close(fd) != 0) {
-      ::unlink(tmp.c_str());
-      throw CheckpointError(path + ": fsync/close failed: " + std::strerror(errno));
-    }
-    if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-      const std::string err = std::strerror(errno);
-      ::unlink(tmp.c_str());
-      throw CheckpointError(path + ": rename from " + tmp + " failed: " + err);
-    }
-    // Make the rename itself durable.
-    std::string dir = path.substr(0, path.find_last_of('/') == std::string::npos ? 0 : path.find_last_of('/'));
-    if (dir.empty()) dir = ".";
-    const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
-    if (dfd >= 0) {
-      ::fsync(dfd);
-      ::close(dfd);
-    }
-  }
+  void write(const std::string& path) const { write_file_atomically<CheckpointError>(path, serialize()); }
 
   static Checkpoint read(const std::string& path) {
     std::ifstream f(path, std::ios::binary);
