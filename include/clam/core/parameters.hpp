@@ -113,12 +113,18 @@ class ParameterSet {
   // Lays out every parameter of `net` in one buffer (each tensor 64-byte aligned) and binds views.
   template <class Net>
   void bind(Net& net) {
+    bind_visited([&](auto&& v) { net.visit_params(v); });
+  }
+  // The same for the tensors `visit(v)` reports: v(name, Param<T>&) for each (Network binds a
+  // module's buffers this way, from visit_buffers).
+  template <class Visit>
+  void bind_visited(Visit&& visit) {
     std::size_t total = 0;
-    entries_ = plan(net, total);
+    entries_ = plan(visit, total);
     values_.assign(total, T(0));
     grads_.assign(total, T(0));
     std::size_t i = 0;
-    net.visit_params([&](std::string_view, Param<T>& p) {
+    visit([&](std::string_view, Param<T>& p) {
       p.bind(values_.data() + entries_[i].offset, grads_.data() + entries_[i].offset);
       ++i;
     });
@@ -127,8 +133,13 @@ class ParameterSet {
   // compares them with a file before it builds a network sized by that file.
   template <class Net>
   static std::vector<Entry> layout(Net& net) {
+    return layout_visited([&](auto&& v) { net.visit_params(v); });
+  }
+  // The same for the tensors `visit(v)` reports (a module's buffers).
+  template <class Visit>
+  static std::vector<Entry> layout_visited(Visit&& visit) {
     std::size_t total = 0;
-    return plan(net, total);
+    return plan(visit, total);
   }
 
   const std::vector<Entry>& entries() const { return entries_; }
@@ -161,13 +172,13 @@ class ParameterSet {
  private:
   // Names, shapes and offsets; `total` receives the buffer length. Every size is checked: a
   // negative shape or a buffer that would overflow is a ShapeError naming the parameter.
-  template <class Net>
-  static std::vector<Entry> plan(Net& net, std::size_t& total) {
+  template <class Visit>
+  static std::vector<Entry> plan(Visit&& visit, std::size_t& total) {
     std::vector<Entry> entries;
     std::size_t offset = 0;
     constexpr std::size_t align = 64 / sizeof(T) > 0 ? 64 / sizeof(T) : 1;
     constexpr std::size_t max_elements = static_cast<std::size_t>(PTRDIFF_MAX) / sizeof(T);
-    net.visit_params([&](std::string_view name, Param<T>& p) {
+    visit([&](std::string_view name, Param<T>& p) {
       for (const auto& e : entries)
         if (e.name == name) throw ConfigError("duplicate parameter name '" + std::string(name) + "'");
       std::size_t n = 0, padded = 0, end = 0;

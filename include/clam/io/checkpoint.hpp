@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "../core/checked_size.hpp"
+#include "atomic_file.hpp"
 #include "../core/error.hpp"
 #include "../core/network.hpp"
 #include "../core/parameters.hpp"
@@ -175,41 +176,7 @@ class Checkpoint {
   }
 
   // Atomic: a crash at any point leaves either the old file or the new one, never a mix.
-  void write(const std::string& path) const {
-    const auto bytes = serialize();
-    const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    if (fd < 0) throw CheckpointError(path + ": cannot create " + tmp + ": " + std::strerror(errno));
-    std::size_t off = 0;
-    while (off < bytes.size()) {
-      const ssize_t n = ::write(fd, bytes.data() + off, bytes.size() - off);
-      if (n < 0) {
-        if (errno == EINTR) continue;
-        const std::string err = std::strerror(errno);
-        ::close(fd);
-        ::unlink(tmp.c_str());
-        throw CheckpointError(path + ": write failed: " + err);
-      }
-      off += static_cast<std::size_t>(n);
-    }
-    if (::fsync(fd) != 0 || ::close(fd) != 0) {
-      ::unlink(tmp.c_str());
-      throw CheckpointError(path + ": fsync/close failed: " + std::strerror(errno));
-    }
-    if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-      const std::string err = std::strerror(errno);
-      ::unlink(tmp.c_str());
-      throw CheckpointError(path + ": rename from " + tmp + " failed: " + err);
-    }
-    // Make the rename itself durable.
-    std::string dir = path.substr(0, path.find_last_of('/') == std::string::npos ? 0 : path.find_last_of('/'));
-    if (dir.empty()) dir = ".";
-    const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
-    if (dfd >= 0) {
-      ::fsync(dfd);
-      ::close(dfd);
-    }
-  }
+  void write(const std::string& path) const { write_file_atomically<CheckpointError>(path, serialize()); }
 
   static Checkpoint read(const std::string& path) {
     std::ifstream f(path, std::ios::binary);
@@ -410,13 +377,34 @@ void load_parameters(const Checkpoint& ck, const std::string& prefix, ParameterS
 template <class Net>
 void check_network(const Checkpoint& ck, const std::string& prefix, const typename Net::Config& cfg) {
   try {
-    Net layout_only(cfg);  // its parameters are shapes until a ParameterSet binds (allocates) them
-    check_parameters<typename Net::Scalar>(ck, prefix, ParameterSet<typename Net::Scalar>::layout(layout_only));
+    using Set = ParameterSet<typename Net::Scalar>;
+    Net layout_only(cfg);  // layers hold shapes only until a ParameterSet binds them
+    check_parameters<typename Net::Scalar>(ck, prefix, Set::layout(layout_only));
+    if constexpr (HasBuffers<Net>)  // buffers are stored under the same prefix (save_network)
+      check_parameters<typename Net::Scalar>(ck, prefix, Set::layout_visited([&](auto&& v) { layout_only.visit_buffers(v); }));
   } catch (const CheckpointError&) {
     throw;
   } catch (const Error& e) {
     throw CheckpointError(ck.source() + ": network '" + prefix + "' cannot be built from its stored configuration (" + e.what() + ")");
   }
+}
+
+// A Network's state: its parameters and its buffers (non-trainable state such as a VQ codebook
+// updated by EMA), both as "<prefix><name>", so a module that moves a tensor between the two keeps
+// its checkpoint names.
+template <class Net>
+void save_network(Checkpoint& ck, const std::string& prefix, const Network<Net>& net) {
+  save_parameters(ck, prefix, net.params());
+  save_parameters(ck, prefix, net.buffers());
+}
+// Loads both into an existing network; every tensor of both sets is validated before `net`
+// changes, so a mismatched checkpoint leaves it as it was.
+template <class Net>
+void load_network(const Checkpoint& ck, const std::string& prefix, Network<Net>& net) {
+  check_parameters<typename Net::Scalar>(ck, prefix, net.params().entries());
+  check_parameters<typename Net::Scalar>(ck, prefix, net.buffers().entries());
+  load_parameters(ck, prefix, net.params());
+  load_parameters(ck, prefix, net.buffers());
 }
 
 // A network of configuration `cfg` (read from `ck`) with its parameters "<prefix>*" loaded,
@@ -426,6 +414,7 @@ Network<Net> load_network(const Checkpoint& ck, const std::string& prefix, const
   check_network<Net>(ck, prefix, cfg);
   Network<Net> net(cfg);
   load_parameters(ck, prefix, net.params());
+  load_parameters(ck, prefix, net.buffers());
   return net;
 }
 
