@@ -54,6 +54,8 @@ std::unique_ptr<ActionPolicy<float>> load_any_policy(const std::string& path) {
 
 TEST_CASE("every method trains and its run-time policy acts and round-trips through a file") {
   const Data d;
+  Normalizer<float> unlabeled_stats;
+  unlabeled_stats.fit(d.unl.observations());
   for (const auto& info : method_list()) {
     INFO(info.name);
     auto t = train_method(small(info.name, 200), d.view());
@@ -62,9 +64,18 @@ TEST_CASE("every method trains and its run-time policy acts and round-trips thro
     const std::string path = (std::filesystem::temp_directory_path() / ("clam_method_" + info.name + ".ckpt")).string();
     t.save(path);
     const auto loaded = load_any_policy(path);
-    std::filesystem::remove(path);
     REQUIRE(loaded->obs_dim() == 8);
     REQUIRE(loaded->act_dim() == 3);
+    // Equal conditions: every method z-scores observations with D_unlabeled's statistics (the
+    // supervised baselines too, not their own training set's), and stores them in its policy.
+    {
+      const Checkpoint ck = Checkpoint::read(path);
+      Normalizer<float> stored;
+      stored.load(ck, "obs_norm.", 8);
+      CHECK(stored.mean() == unlabeled_stats.mean());
+      CHECK(stored.stddev() == unlabeled_stats.stddev());
+    }
+    std::filesystem::remove(path);
     // The loaded policy acts bitwise like the trained one, observation after observation.
     Rng r(5);
     std::vector<float> o(8), a(3), b(3);

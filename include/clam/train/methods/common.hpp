@@ -36,6 +36,12 @@ inline Normalizer<F> fit_obs(const TrajectoryDataset<F>& d) {
   n.fit(d.observations());
   return n;
 }
+// The observation statistics of every method: D_unlabeled's when the run has it (the largest set
+// of observations, and no labels in it), otherwise those of `trained_on`. One source for all
+// methods keeps the comparison equal (BC-AL and VPT used to fit theirs on D_labeled alone).
+inline Normalizer<F> observation_stats(const MethodData& d, const TrajectoryDataset<F>& trained_on) {
+  return fit_obs(d.unlabeled ? *d.unlabeled : trained_on);
+}
 inline Normalizer<F> fit_actions(const TrajectoryDataset<F>& d, bool bounded) {
   if (bounded) return Normalizer<F>(d.act_dim());  // identity: tanh outputs are already in range
   Normalizer<F> n;

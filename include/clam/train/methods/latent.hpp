@@ -29,7 +29,7 @@ struct LatentData {
 };
 inline LatentData latent_data(const MethodData& d, bool tanh_actions) {
   LatentData out;
-  out.on = fit_obs(*d.unlabeled);
+  out.on = observation_stats(d, *d.unlabeled);
   out.an = fit_actions(*d.labeled, tanh_actions);
   out.unl = normalized(d.unlabeled->without_actions(), out.on, nullptr);
   out.lab = normalized(*d.labeled, out.on, &out.an);

@@ -33,7 +33,7 @@ void copy_params_into(ParameterSet<T>& dst, const std::string& prefix, const Par
 inline TrainedPolicy train_dynamo(const MethodInfo& info, const MethodConfig& cfg, const MethodData& data) {
   using namespace detail;
   const MlpSizes& s = cfg.sizes;
-  const auto on = fit_obs(*data.unlabeled);
+  const auto on = observation_stats(data, *data.unlabeled);
   const auto an = fit_actions(*data.labeled, s.tanh_actions);
   const auto unl = normalized(*data.unlabeled, on, nullptr);
   const auto lab = normalized(*data.labeled, on, &an);

@@ -4,8 +4,9 @@
 //   bc-expert   privileged BC on D_expert WITH its true actions (a reference, not a competitor);
 //               the same trainer, chosen by MethodProperties::needs_expert_actions
 //   vpt         a supervised IDM on D_labeled labels D_expert with actions; BC on them
-// Observations are z-scored with statistics of the data each method trains on, actions with
-// those of its labelled data unless bounded (tanh) actions.
+// Observations are z-scored with D_unlabeled's statistics like every method's
+// (detail::observation_stats; the set it trains on when the run has no D_unlabeled), actions with
+// those of the set whose actions it fits unless bounded (tanh) actions.
 #include "common.hpp"
 
 namespace clam {
@@ -13,7 +14,7 @@ namespace clam {
 inline TrainedPolicy train_bc(const MethodInfo& info, const MethodConfig& cfg, const MethodData& data) {
   using namespace detail;
   const auto& src = info.props.needs_expert_actions ? *data.expert : *data.labeled;
-  const auto on = fit_obs(src);
+  const auto on = observation_stats(data, src);
   const auto an = fit_actions(src, cfg.sizes.tanh_actions);
   const auto d = normalized(src, on, &an);
   Mat<F> w, o, a;
@@ -24,8 +25,7 @@ inline TrainedPolicy train_bc(const MethodInfo& info, const MethodConfig& cfg, c
 inline TrainedPolicy train_vpt(const MethodInfo& info, const MethodConfig& cfg, const MethodData& data) {
   using namespace detail;
   const MlpSizes& s = cfg.sizes;
-  // Statistics of the data the IDM is trained on (D_labeled); the expert set is normalised with them.
-  const auto on = fit_obs(*data.labeled);
+  const auto on = observation_stats(data, *data.labeled);
   const auto an = fit_actions(*data.labeled, s.tanh_actions);
   const auto lab = normalized(*data.labeled, on, &an);
   const auto exp = normalized(data.expert->without_actions(), on, nullptr);
