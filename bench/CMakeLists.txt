@@ -21,3 +21,10 @@ foreach(src ${CLAM_BENCH_SOURCES})
     target_link_libraries(${name}_blas PRIVATE clam::clam_blas clam_dev_flags benchmark::benchmark ${CMAKE_DL_LIBS})
   endif()
 endforeach()
+# bench_phases*: the per-phase breakdown of a training step; it alone compiles the CLAM_PHASE
+# scopes of the library in (core/phase_timer.hpp).
+foreach(t bench_phases bench_phases_omp bench_phases_blas)
+  if(TARGET ${t})
+    target_compile_definitions(${t} PRIVATE CLAM_PHASE_TIMING)
+  endif()
+endforeach()

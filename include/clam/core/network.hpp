@@ -6,6 +6,7 @@
 
 #include "layer.hpp"
 #include "parameters.hpp"
+#include "phase_timer.hpp"
 
 namespace clam {
 
@@ -54,7 +55,10 @@ class Network {
   void backward(A&&... a) {
     net_.backward(std::forward<A>(a)...);
   }
-  void zero_grad() { params_.zero_grad(); }
+  void zero_grad() {
+    CLAM_PHASE("zero_grad");
+    params_.zero_grad();
+  }
 
  private:
   Net net_;

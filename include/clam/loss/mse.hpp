@@ -4,6 +4,7 @@
 #include <string>
 
 #include "../core/error.hpp"
+#include "../core/phase_timer.hpp"
 #include "../core/tensor.hpp"
 
 namespace clam {
@@ -13,6 +14,7 @@ struct MseLoss {
   template <class T>
   static T forward_backward(const Mat<T>& pred, const Mat<T>& target, Mat<T>* grad, T scale = T(1),
                             const Mat<T>* mask = nullptr) {
+    CLAM_PHASE("loss");
     check(pred, target, mask);
     if (!mask) {
       const T n = T(pred.size());

@@ -14,6 +14,7 @@
 
 #include "../core/error.hpp"
 #include "../core/network.hpp"
+#include "../core/phase_timer.hpp"
 #include "../io/checkpoint.hpp"
 #include "../loss/mse.hpp"
 #include "../quant/quantizer.hpp"
@@ -80,6 +81,7 @@ class LatentActionModel {
   }
   // o_hat_{t+1} from the context frames and c.z.
   void predict_next(const Mat<T>& window, Cache& c, const Context& ctx) const {
+    CLAM_PHASE("copies");
     const Index ctx_rows = (cfg_.context + 1) * cfg_.obs_dim, L = c.z.rows();
     ensure_shape(c.fdm_in, ctx_rows + L, window.cols());
     c.fdm_in.topRows(ctx_rows) = window.topRows(ctx_rows);
@@ -95,8 +97,11 @@ class LatentActionModel {
   T reconstruction_pass(const Mat<T>& window, Cache& c, const Context& ctx, T weight = T(1), T* aux = nullptr) {
     encode(window, c, ctx);
     predict_next(window, c, ctx);
-    ensure_shape(c.target, cfg_.obs_dim, window.cols());
-    c.target = window.bottomRows(cfg_.obs_dim);
+    {
+      CLAM_PHASE("copies");
+      ensure_shape(c.target, cfg_.obs_dim, window.cols());
+      c.target = window.bottomRows(cfg_.obs_dim);
+    }
     const T loss = Loss::template forward_backward<T>(c.o_hat, c.target, &c.g_o, weight);
     if (aux) *aux = quant_.net().aux_loss(c.quant);
     fdm_.backward(c.fdm_in, c.o_hat, c.g_o, &c.g_fdm_in, c.fdm, ctx);

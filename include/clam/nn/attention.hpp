@@ -11,6 +11,7 @@
 #include "../core/error.hpp"
 #include "../core/gemm.hpp"
 #include "../core/layer.hpp"
+#include "../core/phase_timer.hpp"
 #include "linear.hpp"
 
 namespace clam {
@@ -100,15 +101,26 @@ class MultiHeadAttention {
       throw ShapeError("MultiHeadAttention: input has " + std::to_string(x.rows()) + " features, expected " + std::to_string(cfg_.dim));
     const Index d = cfg_.dim;
     ensure_shape(out, d, x.cols());
-    product_into(out, in_w_.value().middleRows(which * d, d), x);  // core/gemm.hpp: no allocation at any size
+    {
+      CLAM_PHASE("gemm fwd");
+      product_into(out, in_w_.value().middleRows(which * d, d), x);  // core/gemm.hpp: no allocation at any size
+    }
+    CLAM_PHASE("bias fwd");
     out.colwise() += in_b_.value().col(0).segment(which * d, d);
   }
   // dL/dW, dL/db for one third of in_proj; the input gradient is written (accumulate=false) or added.
   void project_backward(const Mat<T>& x, int which, const Mat<T>& dout, Mat<T>* dx, bool accumulate, Cache& c) {
     const Index d = cfg_.dim;
-    in_w_.grad().middleRows(which * d, d).noalias() += dout * x.transpose();
-    in_b_.grad().col(0).segment(which * d, d) += dout.rowwise().sum();
+    {
+      CLAM_PHASE("gemm dW");
+      in_w_.grad().middleRows(which * d, d).noalias() += dout * x.transpose();
+    }
+    {
+      CLAM_PHASE("bias grad");
+      in_b_.grad().col(0).segment(which * d, d) += dout.rowwise().sum();
+    }
     if (!dx) return;
+    CLAM_PHASE("gemm dx");
     if (!accumulate) {
       ensure_shape(*dx, d, x.cols());
       dx->noalias() = in_w_.value().middleRows(which * d, d).transpose() * dout;
@@ -142,6 +154,7 @@ class MultiHeadAttention {
       c.drop.resize(0, 0);
     }
     const T ninf = -std::numeric_limits<T>::infinity();
+    CLAM_PHASE("attention core fwd");
     for (Index b = 0; b < B; ++b)
       for (Index h = 0; h < H; ++h) {
         auto P = c.probs.middleCols((b * H + h) * Lq, Lq);
@@ -186,6 +199,7 @@ class MultiHeadAttention {
     ensure_shape(c.dv, cfg_.dim, c.v.cols());
     ensure_shape(c.scores, Lk, Lq);
     const bool use_drop = c.drop.size() > 0;
+    CLAM_PHASE("attention core bwd");
     for (Index b = 0; b < B; ++b)
       for (Index h = 0; h < H; ++h) {
         const auto P = c.probs.middleCols((b * H + h) * Lq, Lq);

@@ -5,6 +5,7 @@
 
 #include "../core/error.hpp"
 #include "../core/layer.hpp"
+#include "../core/phase_timer.hpp"
 
 namespace clam {
 
@@ -29,6 +30,7 @@ class Dropout : public NoParameters {
   double p() const { return cfg_.p; }
 
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
+    CLAM_PHASE("dropout");
     ensure_shape(y, x.rows(), x.cols());
     if (!ctx.training || cfg_.p == 0.0) {
       c.mask.resize(0, 0);
@@ -42,6 +44,7 @@ class Dropout : public NoParameters {
     y.array() = x.array() * c.mask.array();
   }
   void backward(const Mat<T>&, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context&) {
+    CLAM_PHASE("dropout");
     if (!dx) return;
     ensure_shape(*dx, dy.rows(), dy.cols());
     if (c.mask.size() == 0)

@@ -4,6 +4,7 @@
 #include "activations.hpp"
 #include "dropout.hpp"
 #include "linear.hpp"
+#include "../core/phase_timer.hpp"
 
 namespace clam {
 
@@ -47,12 +48,15 @@ class FeedForward {
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
     typename Linear<T>::Cache lc;
     l1_.forward(x, c.h, lc, ctx);
-    if (cfg_.activation == FfnActivation::relu) {
-      typename Relu<T>::Cache ac;
-      relu_.forward(c.h, c.a, ac, ctx);
-    } else {
-      typename Gelu<T>::Cache ac;
-      gelu_.forward(c.h, c.a, ac, ctx);
+    {
+      CLAM_PHASE("activation fwd");
+      if (cfg_.activation == FfnActivation::relu) {
+        typename Relu<T>::Cache ac;
+        relu_.forward(c.h, c.a, ac, ctx);
+      } else {
+        typename Gelu<T>::Cache ac;
+        gelu_.forward(c.h, c.a, ac, ctx);
+      }
     }
     drop_.forward(c.a, c.ad, c.drop, ctx);
     l2_.forward(c.ad, y, lc, ctx);
@@ -61,12 +65,15 @@ class FeedForward {
     typename Linear<T>::Cache lc;
     l2_.backward(c.ad, y, dy, &c.da, lc, ctx);
     drop_.backward(c.a, c.ad, c.da, &c.dh, c.drop, ctx);  // dh temporarily holds d(activation output)
-    if (cfg_.activation == FfnActivation::relu) {
-      typename Relu<T>::Cache ac;
-      relu_.backward(c.h, c.a, c.dh, &c.da, ac, ctx);
-    } else {
-      typename Gelu<T>::Cache ac;
-      gelu_.backward(c.h, c.a, c.dh, &c.da, ac, ctx);
+    {
+      CLAM_PHASE("activation bwd");
+      if (cfg_.activation == FfnActivation::relu) {
+        typename Relu<T>::Cache ac;
+        relu_.backward(c.h, c.a, c.dh, &c.da, ac, ctx);
+      } else {
+        typename Gelu<T>::Cache ac;
+        gelu_.backward(c.h, c.a, c.dh, &c.da, ac, ctx);
+      }
     }
     l1_.backward(x, c.h, c.da, dx, lc, ctx);
   }

@@ -2,6 +2,7 @@
 // LayerNorm over the features of each column (PyTorch nn.LayerNorm(d), biased variance).
 #include "../core/error.hpp"
 #include "../core/layer.hpp"
+#include "../core/phase_timer.hpp"
 
 namespace clam {
 
@@ -40,6 +41,7 @@ class LayerNorm {
   }
 
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context&) const {
+    CLAM_PHASE("layernorm fwd");
     const Index d = x.rows(), n = x.cols();
     ensure_shape(c.xhat, d, n);
     ensure_shape(c.rstd, 1, n);
@@ -59,6 +61,7 @@ class LayerNorm {
       y = c.xhat;
   }
   void backward(const Mat<T>&, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context&) {
+    CLAM_PHASE("layernorm bwd");
     const Index d = dy.rows(), n = dy.cols();
     if (cfg_.affine) {
       weight_.grad().col(0) += (dy.array() * c.xhat.array()).rowwise().sum().matrix();

@@ -5,6 +5,7 @@
 #include "../core/error.hpp"
 #include "../core/gemm.hpp"
 #include "../core/layer.hpp"
+#include "../core/phase_timer.hpp"
 
 namespace clam {
 
@@ -45,9 +46,14 @@ class Linear {
     // read-modify-write pass of `y += b` (the same with EIGEN_USE_BLAS, where beta is 1). The
     // products use core/gemm.hpp so that large ones do not allocate Eigen's packing blocks.
     if (cfg_.bias) {
-      y.colwise() = bias_.value().col(0);
+      {
+        CLAM_PHASE("bias fwd");
+        y.colwise() = bias_.value().col(0);
+      }
+      CLAM_PHASE("gemm fwd");
       product_add(y, weight_.value(), x);
     } else {
+      CLAM_PHASE("gemm fwd");
       product_into(y, weight_.value(), x);
     }
   }
@@ -56,9 +62,16 @@ class Linear {
     apply(x, y);
   }
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache&, const Context&) {
-    weight_.grad().noalias() += dy * x.transpose();
-    if (cfg_.bias) bias_.grad().col(0) += dy.rowwise().sum();
+    {
+      CLAM_PHASE("gemm dW");
+      weight_.grad().noalias() += dy * x.transpose();
+    }
+    if (cfg_.bias) {
+      CLAM_PHASE("bias grad");
+      bias_.grad().col(0) += dy.rowwise().sum();
+    }
     if (dx) {
+      CLAM_PHASE("gemm dx");
       ensure_shape(*dx, cfg_.in, dy.cols());
       dx->noalias() = weight_.value().transpose() * dy;
     }

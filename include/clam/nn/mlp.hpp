@@ -8,6 +8,7 @@
 #include "../core/error.hpp"
 #include "activations.hpp"
 #include "linear.hpp"
+#include "../core/phase_timer.hpp"
 
 namespace clam {
 
@@ -68,11 +69,15 @@ class Mlp {
     typename Linear<T>::Cache lc;
     for (std::size_t i = 0; i < H; ++i) {
       linears_[i].forward(*in, c.pre[i], lc, ctx);
+      CLAM_PHASE("activation fwd");
       act_.forward(c.pre[i], c.post[i], c.act, ctx);
       in = &c.post[i];
     }
     linears_[H].forward(*in, y, lc, ctx);
-    if (cfg_.output == OutputActivation::tanh) y.array() = y.array().tanh();
+    if (cfg_.output == OutputActivation::tanh) {
+      CLAM_PHASE("activation fwd");
+      y.array() = y.array().tanh();
+    }
   }
 
   void backward(const Mat<T>& x, const Mat<T>& y, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
@@ -80,6 +85,7 @@ class Mlp {
     typename Linear<T>::Cache lc;
     const Mat<T>* g = &dy;
     if (cfg_.output == OutputActivation::tanh) {
+      CLAM_PHASE("activation bwd");
       ensure_shape(c.out_grad, dy.rows(), dy.cols());
       c.out_grad.array() = dy.array() * (T(1) - y.array().square());
       g = &c.out_grad;
@@ -93,6 +99,7 @@ class Mlp {
       } else {
         // dL/d post[k-1], then through the activation dL/d pre[k-1].
         linears_[k].backward(in, y, *g, &c.gpost[k - 1], lc, ctx);
+        CLAM_PHASE("activation bwd");
         act_.backward(c.pre[k - 1], c.post[k - 1], c.gpost[k - 1], &c.gpre[k - 1], c.act, ctx);
         g = &c.gpre[k - 1];
       }

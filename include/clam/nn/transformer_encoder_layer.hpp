@@ -6,6 +6,7 @@
 #include "dropout.hpp"
 #include "feed_forward.hpp"
 #include "layer_norm.hpp"
+#include "../core/phase_timer.hpp"
 
 namespace clam {
 
@@ -69,11 +70,17 @@ class TransformerEncoderLayer {
     } else {
       attn_.forward(x, c.a, c.attn, ctx);
       drop1_.forward(c.a, c.ad, c.d1, ctx);
-      c.s2 = x + c.ad;  // reused as the first residual sum
+      {
+        CLAM_PHASE("residual");
+        c.s2 = x + c.ad;  // reused as the first residual sum
+      }
       norm1_.forward(c.s2, c.h, c.n1, ctx);
       ff_.forward(c.h, c.f, c.ff, ctx);
       drop2_.forward(c.f, c.fd, c.d2, ctx);
-      c.n2_out = c.h + c.fd;  // second residual sum
+      {
+        CLAM_PHASE("residual");
+        c.n2_out = c.h + c.fd;  // second residual sum
+      }
       norm2_.forward(c.n2_out, y, c.n2, ctx);
     }
   }
@@ -93,11 +100,17 @@ class TransformerEncoderLayer {
       norm2_.backward(c.n2_out, y, dy, &c.g1, c.n2, ctx);  // dL/d(second sum)
       drop2_.backward(c.f, c.fd, c.g1, &c.g2, c.d2, ctx);
       ff_.backward(c.h, c.f, c.g2, &c.g3, c.ff, ctx);
-      c.g3 += c.g1;  // dL/dh
+      {
+        CLAM_PHASE("residual");
+        c.g3 += c.g1;  // dL/dh
+      }
       norm1_.backward(c.s2, c.h, c.g3, &c.g1, c.n1, ctx);  // dL/d(first sum)
       drop1_.backward(c.a, c.ad, c.g1, &c.g2, c.d1, ctx);
       attn_.backward(x, c.a, c.g2, &c.g3, c.attn, ctx);
-      if (dx) *dx = c.g1 + c.g3;
+      if (dx) {
+        CLAM_PHASE("residual");
+        *dx = c.g1 + c.g3;
+      }
     }
   }
 

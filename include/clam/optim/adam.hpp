@@ -19,6 +19,7 @@
 
 #include "../core/error.hpp"
 #include "../core/parameters.hpp"
+#include "../core/phase_timer.hpp"
 #include "../io/checkpoint.hpp"
 #include "param_groups.hpp"
 
@@ -106,6 +107,7 @@ class AdamBase {
 
   // One update with learning rate lr * lr_factor (lr_factor comes from a schedule).
   void step(ParameterSet<T>& p, double lr_factor = 1.0) {
+    CLAM_PHASE("adamw");
     prepare(p);
     ++t_;
     const double bc1 = 1.0 - std::pow(cfg_.beta1, static_cast<double>(t_));

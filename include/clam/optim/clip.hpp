@@ -5,11 +5,13 @@
 #include <cmath>
 
 #include "../core/parameters.hpp"
+#include "../core/phase_timer.hpp"
 
 namespace clam {
 
 template <class T, class... Sets>
 T clip_grad_norm(T max_norm, ParameterSet<T>& first, Sets&... rest) {
+  CLAM_PHASE("clip");
   double sq = 0;
   // Sum of squares in double, in 16 independent partial sums so that the compiler vectorises the
   // loop (a single running sum is a serial dependency chain, ~8x slower on these multi-MB buffers).

@@ -13,6 +13,7 @@
 #include <string>
 
 #include "../core/error.hpp"
+#include "../core/phase_timer.hpp"
 #include "../data/window_sampler.hpp"
 #include "../io/checkpoint.hpp"
 #include "../loss/mse.hpp"
@@ -94,14 +95,20 @@ class Stage1Trainer {
     ++step_;
     const Context ctx = Context::train(rng_);
     lam_->zero_grad();
-    unl_.next_batch(cfg_.batch_size, window_);
+    {
+      CLAM_PHASE("gather batch");
+      unl_.next_batch(cfg_.batch_size, window_);
+    }
     T aux = 0;
     const T recon = lam_->template reconstruction_pass<Loss>(window_, cache_, ctx, T(1), &aux);
     lam_->quantizer().net().update(cache_.z_e, cache_.quant);
     const bool decoder_step = step_ % cfg_.decoder_every == 0;
     T action = 0;
     if (decoder_step && cfg_.joint) {
-      lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
+      {
+        CLAM_PHASE("gather batch");
+        lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
+      }
       action = lam_->template action_pass<Loss>(lab_window_, lab_actions_, cache_, ctx, T(cfg_.beta), true);
     }
     const double f = sched_.factor(step_ - 1);
