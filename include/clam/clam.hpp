@@ -31,5 +31,6 @@
 #include "nn/transformer_encoder_layer.hpp"
 #include "optim/adam.hpp"
 #include "optim/clip.hpp"
+#include "optim/scaled_step.hpp"
 #include "optim/schedule.hpp"
 #include "optim/sgd.hpp"

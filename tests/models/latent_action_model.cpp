@@ -1,6 +1,6 @@
 // The latent action model on a synthetic linear system with known actions: continuous latents
 // with joint training decode actions almost perfectly; gradients of the composed passes are right;
-// training resumes exactly from a checkpoint.
+// training resumes exactly from a checkpoint; the trainer's steps are Algorithm 1 written out, bit for bit.
 #include <clam/models/mlp_variant.hpp>
 #include <clam/quant/vector_quantizer.hpp>
 #include <clam/nn/gradient_check.hpp>
@@ -8,7 +8,9 @@
 #include <clam/train/stage1_trainer.hpp>
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 
 #include <clam/data/linear_system.hpp>
@@ -200,4 +202,53 @@ TEST_CASE("configuration errors name the mismatch") {
   Stage1Trainer<MlpLatentActionModel<float>>::Config tc;
   tc.decoder_every = 0;
   CHECK_THROWS_WITH_AS(Stage1Trainer<MlpLatentActionModel<float>>(lam, unl, lab, tc), doctest::Contains("decoder_every"), ConfigError);
+}
+
+TEST_CASE("stage 1 steps are bitwise those of Algorithm 1 written out (clip, AdamW, zeroing)") {
+  // The trainer folds clipping into the AdamW sweeps and zeroes the decoder's gradients only on
+  // decoder steps; the parameters must come out exactly as with zero_grad / clip_grad_norm / step.
+  LinearSystem sys;
+  const auto unl = sys.episodes(10, 20, 5, false);
+  const auto lab = sys.episodes(5, 20, 6, true);
+  using Lam = MlpLatentActionModel<float>;
+  MlpSizes s = small_sizes();
+  s.idm_hidden = s.fdm_hidden = {24};
+  Lam a(mlp_clam_config<float>(s), 3), b(mlp_clam_config<float>(s), 3);
+  Stage1Trainer<Lam>::Config tc;
+  tc.batch_size = tc.decoder_batch_size = 16;
+  tc.clip = 0.05;  // small enough that every update is clipped
+  tc.log.quiet = true;
+  Stage1Trainer<Lam> tr(a, unl, lab, tc);
+  // Written out: the same samplers, generator and optimizers as the trainer.
+  WindowSampler<float> us(unl, b.context(), tc.seed * 2 + 1), ls(lab, b.context(), tc.seed * 2 + 2);
+  Rng rng(tc.seed ^ 0x5851F42D4C957F2Dull);
+  AdamW<float> io(tc.lam_optim), fo(tc.lam_optim), dopt(tc.decoder_optim);
+  Lam::Cache cache;
+  Mat<float> w, lw, la;
+  float max_norm = 0;
+  for (int step = 1; step <= 7; ++step) {
+    tr.train_step();
+    const Context ctx = Context::train(rng);
+    b.zero_grad();
+    us.next_batch(tc.batch_size, w);
+    float aux = 0;
+    b.reconstruction_pass<MseLoss>(w, cache, ctx, 1.0f, &aux);
+    b.quantizer().net().update(cache.z_e, cache.quant);
+    const bool dec = step % tc.decoder_every == 0;
+    if (dec) {
+      ls.next_batch(tc.decoder_batch_size, lw, &la);
+      b.action_pass<MseLoss>(lw, la, cache, ctx, float(tc.beta), true);
+    }
+    max_norm = std::max(max_norm, clip_grad_norm(float(tc.clip), b.idm().params(), b.fdm().params()));
+    io.step(b.idm().params(), 1.0);
+    fo.step(b.fdm().params(), 1.0);
+    if (dec) {
+      clip_grad_norm(float(tc.clip), b.decoder().params());
+      dopt.step(b.decoder().params());
+    }
+    for (auto [pa, pb] : {std::pair{&a.idm().params(), &b.idm().params()}, {&a.fdm().params(), &b.fdm().params()},
+                          {&a.decoder().params(), &b.decoder().params()}})
+      CHECK(std::memcmp(pa->values(), pb->values(), pa->buffer_size() * sizeof(float)) == 0);
+  }
+  CHECK(max_norm > 0.05f);  // the clip did scale
 }

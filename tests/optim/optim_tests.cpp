@@ -1,6 +1,6 @@
 // Optimizers against hand-computed first steps and PyTorch's torch.optim (fixtures), schedules,
 // per-group learning rate / weight decay, global-norm clipping, an MLP regression whose loss falls
-// by 100x, and bitwise determinism of training.
+// by 100x, bitwise determinism of training, and clipping folded into the update (step_scaled).
 #include <clam/clam.hpp>
 #include <doctest/doctest.h>
 #include <xtensor/xnpy.hpp>
@@ -460,4 +460,68 @@ TEST_CASE("training is deterministic: same seeds give bitwise identical paramete
   const std::size_t bytes = a.net.params().buffer_size() * sizeof(float);
   CHECK(std::memcmp(a.net.params().values(), b.net.params().values(), bytes) == 0);
   CHECK(std::memcmp(a.net.params().values(), c.net.params().values(), bytes) != 0);  // other batches
+}
+
+// ---------------------------------------------------------------- clipping folded into the update
+
+namespace {
+// A network whose buffer has 16-element vector runs and a scalar tail (Linear 13 -> 7: 91 + 7).
+template <class T>
+void fill_grads(Network<Linear<T>>& n, std::uint64_t seed) {
+  Rng r(seed);
+  auto g = n.params().grad_vector();
+  fill_normal(g, r, 0.0, 2.0);
+}
+template <class T>
+Network<Linear<T>> lin_with_grads(std::uint64_t seed) {
+  Network<Linear<T>> n(typename Linear<T>::Config{13, 7}, seed);
+  fill_grads(n, seed + 100);
+  return n;
+}
+template <class T>
+bool same_values(const ParameterSet<T>& a, const ParameterSet<T>& b) {
+  return std::memcmp(a.values(), b.values(), a.buffer_size() * sizeof(T)) == 0;
+}
+template <class T, class Opt>
+void check_scaled_step(Opt oa, Opt ob) {
+  auto a = lin_with_grads<T>(1), b = lin_with_grads<T>(1);
+  for (int s = 0; s < 3; ++s) {
+    fill_grads(a, 200 + s);  // fresh gradients each step (clip_grad_norm left b's scaled)
+    fill_grads(b, 200 + s);
+    const T norm = grad_norm(a.params());
+    const T coef = clip_coefficient(T(1.5), norm);
+    CHECK(coef < T(1));
+    clip_grad_norm(T(1.5), b.params());  // scales b's gradients in place, then a plain step
+    ob.step(b.params(), 0.7);
+    step_scaled(oa, a.params(), 0.7, coef);  // a's gradients stay unscaled
+    CHECK(same_values(a.params(), b.params()));
+  }
+}
+}  // namespace
+
+TEST_CASE("step_scaled (clip folded into the update) gives bitwise the parameters of clip_grad_norm + step") {
+  check_scaled_step<float>(AdamW<float>({1e-2, 0.9, 0.999, 1e-8, 0.05}), AdamW<float>({1e-2, 0.9, 0.999, 1e-8, 0.05}));
+  check_scaled_step<double>(AdamW<double>({1e-2, 0.9, 0.999, 1e-8, 0.05}), AdamW<double>({1e-2, 0.9, 0.999, 1e-8, 0.05}));
+  check_scaled_step<float>(Adam<float>({1e-2, 0.9, 0.999, 1e-8, 0.05}), Adam<float>({1e-2, 0.9, 0.999, 1e-8, 0.05}));
+  // No step(p, f, scale): the gradients are scaled in place first.
+  check_scaled_step<float>(Sgd<float>({1e-2, 0.9, 0.0, 0.01, false}), Sgd<float>({1e-2, 0.9, 0.0, 0.01, false}));
+  // AdamW leaves the gradients as they were; a coefficient of 1 is exactly a plain step.
+  auto a = lin_with_grads<float>(2), b = lin_with_grads<float>(2), c = lin_with_grads<float>(2);
+  const std::vector<float> g(a.params().grads(), a.params().grads() + a.params().buffer_size());
+  AdamW<float> oa, ob, oc;
+  step_scaled(oa, a.params(), 1.0, 0.25f);
+  CHECK(std::memcmp(g.data(), a.params().grads(), g.size() * sizeof(float)) == 0);
+  step_scaled(ob, b.params(), 1.0, 1.0f);
+  oc.step(c.params());
+  CHECK(same_values(b.params(), c.params()));
+  CHECK(clip_coefficient(2.0f, 1.0f) == 1.0f);
+  CHECK(clip_coefficient(1.0f, 3.0f) == doctest::Approx(1.0 / 3.0));
+}
+
+TEST_CASE("grad_norm is clip_grad_norm's norm over several sets") {
+  ToyNet a, b;
+  a.grad(3.0, 0.0, 4.0);
+  b.grad(0.0, 12.0, 0.0);
+  check_close(grad_norm(a.params(), b.params()), 13.0);
+  CHECK(grad_norm(a.params(), b.params()) == clip_grad_norm(100.0, a.params(), b.params()));
 }

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "checked_size.hpp"
+#include "parallel.hpp"
 #include "error.hpp"
 #include "tensor.hpp"
 
@@ -152,7 +153,10 @@ class ParameterSet {
   VecMap<T> value_vector() { return VecMap<T>(values_.data(), static_cast<Index>(values_.size())); }
   VecMap<T> grad_vector() { return VecMap<T>(grads_.data(), static_cast<Index>(grads_.size())); }
 
-  void zero_grad() { std::fill(grads_.begin(), grads_.end(), T(0)); }
+  void zero_grad() {
+    T* g = grads_.data();
+    parallel::for_chunks(grads_.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) { std::fill(g + b, g + e, T(0)); });
+  }
   void copy_values_from(const ParameterSet& o) {
     if (o.values_.size() != values_.size()) throw ShapeError("ParameterSet::copy_values_from: layouts differ");
     std::copy(o.values_.begin(), o.values_.end(), values_.begin());  // in place: the views stay valid

@@ -3,7 +3,9 @@
 //   Adam:  g += wd * p (L2 penalty in the gradient)        AdamW: p *= 1 - lr * wd (decoupled)
 //   m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2
 //   p -= (lr / (1 - b1^t)) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)
-// State (m, v, t) is saved in checkpoints so training resumes exactly.
+// State (m, v, t) is saved in checkpoints so training resumes exactly. AdamW's step(p, f, grad_scale)
+// updates with the gradients multiplied by grad_scale (a clipping coefficient) in the same sweep,
+// without writing the scaled gradients back: the result is bitwise that of scaling, then step().
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -13,11 +15,8 @@
 #if defined(__AVX512F__) || defined(__AVX__)
 #include <immintrin.h>
 #endif
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-
 #include "../core/error.hpp"
+#include "../core/parallel.hpp"
 #include "../core/parameters.hpp"
 #include "../core/phase_timer.hpp"
 #include "../io/checkpoint.hpp"
@@ -32,20 +31,20 @@ namespace detail {
 // EIGEN_FAST_MATH, so float builds with AVX / AVX-512 use explicit intrinsics with the correctly
 // rounded sqrt and the same operations in the same order as the scalar tail.
 struct AdamCoefficients {
-  double decay, b1, b2, step_size, sqrt_bc2, eps, wd;
+  double decay, b1, b2, step_size, sqrt_bc2, eps, wd, grad_scale;
 };
 template <class T, bool Decoupled>
 inline void adam_update(T* w, const T* g, T* m, T* v, std::size_t n, const AdamCoefficients& k) {
   const T decay = T(k.decay), b1 = T(k.b1), b2 = T(k.b2), c1 = T(1) - b1, c2 = T(1) - b2, step_size = T(k.step_size),
-          sqrt_bc2 = T(k.sqrt_bc2), eps = T(k.eps), wd = T(k.wd);
+          sqrt_bc2 = T(k.sqrt_bc2), eps = T(k.eps), wd = T(k.wd), scale = T(k.grad_scale);
   std::size_t i = 0;
   if constexpr (std::is_same_v<T, float> && Decoupled) {
 #if defined(__AVX512F__)
     const __m512 vdecay = _mm512_set1_ps(decay), vb1 = _mm512_set1_ps(b1), vb2 = _mm512_set1_ps(b2), vc1 = _mm512_set1_ps(c1),
                  vc2 = _mm512_set1_ps(c2), vstep = _mm512_set1_ps(step_size), vbc2 = _mm512_set1_ps(sqrt_bc2),
-                 veps = _mm512_set1_ps(eps);
+                 veps = _mm512_set1_ps(eps), vscale = _mm512_set1_ps(scale);
     for (; i + 16 <= n; i += 16) {
-      const __m512 gi = _mm512_loadu_ps(g + i);
+      const __m512 gi = _mm512_mul_ps(_mm512_loadu_ps(g + i), vscale);
       const __m512 wi = _mm512_mul_ps(_mm512_loadu_ps(w + i), vdecay);
       const __m512 mi = _mm512_add_ps(_mm512_mul_ps(vb1, _mm512_loadu_ps(m + i)), _mm512_mul_ps(vc1, gi));
       const __m512 vi = _mm512_add_ps(_mm512_mul_ps(vb2, _mm512_loadu_ps(v + i)), _mm512_mul_ps(_mm512_mul_ps(vc2, gi), gi));
@@ -57,9 +56,9 @@ inline void adam_update(T* w, const T* g, T* m, T* v, std::size_t n, const AdamC
 #elif defined(__AVX__)
     const __m256 vdecay = _mm256_set1_ps(decay), vb1 = _mm256_set1_ps(b1), vb2 = _mm256_set1_ps(b2), vc1 = _mm256_set1_ps(c1),
                  vc2 = _mm256_set1_ps(c2), vstep = _mm256_set1_ps(step_size), vbc2 = _mm256_set1_ps(sqrt_bc2),
-                 veps = _mm256_set1_ps(eps);
+                 veps = _mm256_set1_ps(eps), vscale = _mm256_set1_ps(scale);
     for (; i + 8 <= n; i += 8) {
-      const __m256 gi = _mm256_loadu_ps(g + i);
+      const __m256 gi = _mm256_mul_ps(_mm256_loadu_ps(g + i), vscale);
       const __m256 wi = _mm256_mul_ps(_mm256_loadu_ps(w + i), vdecay);
       const __m256 mi = _mm256_add_ps(_mm256_mul_ps(vb1, _mm256_loadu_ps(m + i)), _mm256_mul_ps(vc1, gi));
       const __m256 vi = _mm256_add_ps(_mm256_mul_ps(vb2, _mm256_loadu_ps(v + i)), _mm256_mul_ps(_mm256_mul_ps(vc2, gi), gi));
@@ -73,6 +72,7 @@ inline void adam_update(T* w, const T* g, T* m, T* v, std::size_t n, const AdamC
   for (; i < n; ++i) {
     T gi = g[i];
     if constexpr (Decoupled) {
+      gi *= scale;
       w[i] *= decay;
     } else {
       gi += wd * w[i];
@@ -106,7 +106,19 @@ class AdamBase {
   std::int64_t steps() const { return t_; }
 
   // One update with learning rate lr * lr_factor (lr_factor comes from a schedule).
-  void step(ParameterSet<T>& p, double lr_factor = 1.0) {
+  void step(ParameterSet<T>& p, double lr_factor = 1.0) { update(p, lr_factor, T(1)); }
+  // The same update with the gradients multiplied by grad_scale (see the top of the file). AdamW
+  // only: Adam's g * scale + wd * p would be contracted into one fused multiply-add by the compiler
+  // (-ffp-contract=fast), rounding differently from scaling first; optim/scaled_step.hpp scales
+  // Adam's gradients in place instead.
+  void step(ParameterSet<T>& p, double lr_factor, T grad_scale)
+    requires Decoupled
+  {
+    update(p, lr_factor, grad_scale);
+  }
+
+ private:
+  void update(ParameterSet<T>& p, double lr_factor, T grad_scale) {
     CLAM_PHASE("adamw");
     prepare(p);
     ++t_;
@@ -128,17 +140,19 @@ class AdamBase {
     const auto run = [&](const Chunk& c) {
       const ResolvedSpan& s = spans_[c.span];
       const double lr = s.lr * lr_factor;
-      const AdamCoefficients k{1.0 - lr * s.weight_decay, cfg_.beta1, cfg_.beta2, lr / bc1, sqrt_bc2, cfg_.eps, s.weight_decay};
+      const AdamCoefficients k{1.0 - lr * s.weight_decay, cfg_.beta1, cfg_.beta2, lr / bc1, sqrt_bc2, cfg_.eps, s.weight_decay,
+                               double(grad_scale)};
       adam_update<T, Decoupled>(w + c.offset, g + c.offset, m_.data() + c.offset, v_.data() + c.offset, c.size, k);
     };
     const long nchunks = static_cast<long>(chunks_.size());
 #ifdef _OPENMP
-#pragma omp parallel for schedule(static) if (total >= (std::size_t(1) << 18) && omp_get_max_threads() > 1)
+#pragma omp parallel for schedule(static) if (parallel::threads_for(total) > 1)
 #endif
     for (long c = 0; c < nchunks; ++c) run(chunks_[static_cast<std::size_t>(c)]);
     (void)total;
   }
 
+ public:
   void save(Checkpoint& ck, const std::string& prefix) const {
     ck.put_scalar<std::int64_t>(prefix + "t", t_);
     ck.put<T>(prefix + "m", m_.data(), {m_.size()});

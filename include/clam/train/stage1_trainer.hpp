@@ -19,6 +19,7 @@
 #include "../loss/mse.hpp"
 #include "../optim/adam.hpp"
 #include "../optim/clip.hpp"
+#include "../optim/scaled_step.hpp"
 #include "../optim/schedule.hpp"
 #include "progress.hpp"
 
@@ -90,11 +91,19 @@ class Stage1Trainer {
   std::int64_t step() const { return step_; }
   const Stage1Stats& stats() const { return stats_; }
 
-  // One iteration of Algorithm 1 (1-based iteration number = step() after the call).
+  // One iteration of Algorithm 1 (1-based iteration number = step() after the call). The
+  // clipping is folded into the optimizer updates (optim/scaled_step.hpp), and the decoder's
+  // gradients are zeroed only on the steps that use them: after a step the gradient buffers hold
+  // the unclipped gradients of the last step that computed them.
   void train_step() {
     ++step_;
     const Context ctx = Context::train(rng_);
-    lam_->zero_grad();
+    const bool decoder_step = step_ % cfg_.decoder_every == 0;
+    const bool decoder_update = decoder_step && cfg_.joint;
+    lam_->idm().zero_grad();
+    lam_->fdm().zero_grad();
+    lam_->quantizer().zero_grad();
+    if (decoder_update) lam_->decoder().zero_grad();
     {
       CLAM_PHASE("gather batch");
       unl_.next_batch(cfg_.batch_size, window_);
@@ -102,9 +111,8 @@ class Stage1Trainer {
     T aux = 0;
     const T recon = lam_->template reconstruction_pass<Loss>(window_, cache_, ctx, T(1), &aux);
     lam_->quantizer().net().update(cache_.z_e, cache_.quant);
-    const bool decoder_step = step_ % cfg_.decoder_every == 0;
     T action = 0;
-    if (decoder_step && cfg_.joint) {
+    if (decoder_update) {
       {
         CLAM_PHASE("gather batch");
         lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
@@ -113,24 +121,19 @@ class Stage1Trainer {
     }
     const double f = sched_.factor(step_ - 1);
     const bool step_quant = detail::quantizer_uses_optimizer(lam_->quantizer().net()) && lam_->quantizer().params().count() > 0;
-    if (cfg_.clip > 0) {
-      if (step_quant)
-        clip_grad_norm(T(cfg_.clip), lam_->idm().params(), lam_->fdm().params(), lam_->quantizer().params());
-      else
-        clip_grad_norm(T(cfg_.clip), lam_->idm().params(), lam_->fdm().params());
-    }
-    idm_opt_.step(lam_->idm().params(), f);
-    fdm_opt_.step(lam_->fdm().params(), f);
-    if (step_quant) quant_opt_.step(lam_->quantizer().params(), f);
-    if (decoder_step && cfg_.joint) {
-      if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), lam_->decoder().params());
-      dec_opt_.step(lam_->decoder().params());
-    }
+    T coef = T(1);  // clip_grad_norm's factor over IDM + FDM (+ quantizer)
+    if (cfg_.clip > 0)
+      coef = clip_coefficient(T(cfg_.clip), step_quant ? grad_norm(lam_->idm().params(), lam_->fdm().params(), lam_->quantizer().params())
+                                                       : grad_norm(lam_->idm().params(), lam_->fdm().params()));
+    step_scaled(idm_opt_, lam_->idm().params(), f, coef);
+    step_scaled(fdm_opt_, lam_->fdm().params(), f, coef);
+    if (step_quant) step_scaled(quant_opt_, lam_->quantizer().params(), f, coef);
+    if (decoder_update) step_decoder();
     const double a = 0.98;
     stats_.step = step_;
     stats_.recon = step_ == 1 ? recon : a * stats_.recon + (1 - a) * recon;
     stats_.aux = step_ == 1 ? aux : a * stats_.aux + (1 - a) * aux;
-    if (decoder_step && cfg_.joint) stats_.action = stats_.action == 0 ? action : a * stats_.action + (1 - a) * action;
+    if (decoder_update) stats_.action = stats_.action == 0 ? action : a * stats_.action + (1 - a) * action;
   }
 
   // Runs until cfg.steps (continuing from a resumed step), with progress and optional CSV.
@@ -153,8 +156,7 @@ class Stage1Trainer {
       lam_->decoder().zero_grad();
       lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
       const T loss = lam_->template action_pass<Loss>(lab_window_, lab_actions_, cache_, ctx, T(cfg_.beta), false);
-      if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), lam_->decoder().params());
-      dec_opt_.step(lam_->decoder().params());
+      step_decoder();
       stats_.action = s == 0 ? loss : 0.98 * stats_.action + 0.02 * loss;
       log.log(s + 1, {stats_.action});
     }
@@ -220,6 +222,11 @@ class Stage1Trainer {
   // Quantizers with a generator of their own (VectorQuantizer's dead-code restarts) have it saved
   // with the training state, so a resumed run restarts the same codes the same way.
   static constexpr bool has_restart_rng = requires(typename Lam::QuantNet& q) { q.rng().state(); };
+  // The decoder's clipped update (its own norm and optimizer).
+  void step_decoder() {
+    const T coef = cfg_.clip > 0 ? clip_coefficient(T(cfg_.clip), grad_norm(lam_->decoder().params())) : T(1);
+    step_scaled(dec_opt_, lam_->decoder().params(), 1.0, coef);
+  }
   Lam* lam_;
   Config cfg_;
   WindowSampler<T> unl_, lab_;

@@ -12,6 +12,7 @@
 #include "../loss/mse.hpp"
 #include "../optim/adam.hpp"
 #include "../optim/clip.hpp"
+#include "../optim/scaled_step.hpp"
 #include "../optim/schedule.hpp"
 #include "progress.hpp"
 
@@ -71,8 +72,9 @@ class SupervisedTrainer {
       net_->forward(xb, pred, cache, ctx);
       const double loss = Loss::template forward_backward<T>(pred, yb, &grad);
       net_->backward(xb, pred, grad, nullptr, cache, ctx);
-      if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), net_->params());
-      opt_.step(net_->params(), sched.factor(step));
+      // clip_grad_norm folded into the update (optim/scaled_step.hpp)
+      const T coef = cfg_.clip > 0 ? clip_coefficient(T(cfg_.clip), grad_norm(net_->params())) : T(1);
+      step_scaled(opt_, net_->params(), sched.factor(step), coef);
       avg = step == 0 ? loss : 0.98 * avg + 0.02 * loss;
       log.log(step + 1, {loss});
     }

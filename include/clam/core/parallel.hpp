@@ -1,0 +1,60 @@
+#pragma once
+// OpenMP helpers for the memory-bound sweeps of a training step (optimizer updates, gradient
+// norms, zeroing, element-wise passes). Without OpenMP (the default build: clam::clam adds no
+// flags) everything runs serially, exactly as before. With -fopenmp:
+//  - a sweep is split over omp_get_max_threads() threads only when it is large enough to pay
+//    for waking them, and never inside a parallel region (one level only: no nested teams, no
+//    oversubscription; Eigen's own GEMM runs single-threaded inside a parallel region);
+//  - work is cut into fixed chunks independent of the thread count, and reductions combine the
+//    per-chunk results in chunk order, so results are deterministic and, for element-wise work,
+//    bitwise those of the serial loop.
+// The callable must not throw (an exception cannot leave an OpenMP region).
+#include <algorithm>
+#include <cstddef>
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+namespace clam::parallel {
+
+// Elements below which a sweep stays on the calling thread (~1 MB of floats: waking a sleeping
+// OpenMP team costs tens of microseconds, a 1 MB sweep about 20 us).
+inline constexpr std::size_t kMinParallelElements = std::size_t(1) << 18;
+
+// Threads a sweep of n elements would use here (1 without OpenMP, inside a parallel region, or
+// when n is small).
+inline int threads_for(std::size_t n, std::size_t min_elements = kMinParallelElements) {
+#ifdef _OPENMP
+  if (n >= min_elements && !omp_in_parallel()) return std::max(1, omp_get_max_threads());
+#else
+  (void)n;
+  (void)min_elements;
+#endif
+  return 1;
+}
+
+// Calls f(begin, end) for consecutive chunks [begin, end) of [0, n), chunk elements each (the
+// last may be shorter), spread over threads_for(n) threads with a static schedule.
+template <class F>
+void for_chunks(std::size_t n, std::size_t chunk, F&& f, std::size_t min_elements = kMinParallelElements) {
+  if (n == 0) return;
+  chunk = std::max<std::size_t>(chunk, 1);
+  const long nchunks = static_cast<long>((n + chunk - 1) / chunk);
+#ifdef _OPENMP
+  if (nchunks > 1 && threads_for(n, min_elements) > 1) {
+#pragma omp parallel for schedule(static)
+    for (long c = 0; c < nchunks; ++c) {
+      const std::size_t b = static_cast<std::size_t>(c) * chunk;
+      f(b, std::min(n, b + chunk));
+    }
+    return;
+  }
+#endif
+  for (long c = 0; c < nchunks; ++c) {
+    const std::size_t b = static_cast<std::size_t>(c) * chunk;
+    f(b, std::min(n, b + chunk));
+  }
+}
+
+}  // namespace clam::parallel
