@@ -1,9 +1,13 @@
 // Core: Rng determinism and distributions, ParameterSet layout and names, Network copy / move,
-// the Layer concept (static checks), Embedding gradients, concat / split of features.
+// the Layer concept (static checks), Embedding gradients, concat / split of features, row sums
+// (bias gradients) and chunked sweeps.
 #include <clam/clam.hpp>
+#include <clam/core/parallel.hpp>
+#include <clam/core/row_sums.hpp>
 #include <clam/nn/gradient_check.hpp>
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -433,4 +437,52 @@ TEST_CASE("Network: copy assignment between different shapes takes the source's 
   CHECK(grow.params().buffer_size() == big.params().buffer_size());
   grow.forward(x, yb, cb, Context::eval());
   CHECK(ys == yb);
+}
+
+// ---------------------------------------------------------------- row sums, chunked sweeps
+
+TEST_CASE("add_row_sums equals Eigen's rowwise().sum() bit for bit (any shape, alignment, scalar)") {
+  auto run = [](auto zero, Index R, Index C, Index offset) {
+    using T = decltype(zero);
+    Rng r(static_cast<std::uint64_t>(R * 1000 + C * 10 + offset));
+    Mat<T> m(R, C);
+    fill_normal(m, r, 0.0, 3.0);
+    std::vector<T, detail::CacheLineAllocator<T>> a(static_cast<std::size_t>(R + 8)), b(a.size());
+    for (std::size_t i = 0; i < a.size(); ++i) a[i] = b[i] = T(0.37) * T(i % 7);
+    Eigen::Map<Mat<T>> da(a.data() + offset, R, 1), db(b.data() + offset, R, 1);
+    da.col(0) += m.rowwise().sum();
+    add_row_sums(db.col(0), m);
+    return std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
+  };
+  int mismatches = 0;
+  for (Index R : {1, 5, 6, 15, 16, 17, 33, 256, 257, 1030})
+    for (Index C : {1, 2, 3, 4, 5, 8, 9, 128, 131})
+      for (Index off : {0, 1, 3}) {
+        if (!run(0.0f, R, C, off)) ++mismatches;
+        if (!run(0.0, R, C, off)) ++mismatches;
+      }
+  CHECK(mismatches == 0);
+  // A plain vector destination and a block of a larger matrix.
+  Mat<float> m = Mat<float>::Random(40, 7), big = Mat<float>::Random(50, 3), big2 = big;
+  Vec<float> v = Vec<float>::Random(40), v2 = v;
+  v += m.rowwise().sum();
+  add_row_sums(v2, m);
+  CHECK(v == v2);
+  big.col(1).segment(5, 40) += m.rowwise().sum();
+  add_row_sums(big2.col(1).segment(5, 40), m);
+  CHECK(big == big2);
+}
+
+TEST_CASE("parallel::for_chunks visits every element once, in chunks of the given size") {
+  for (std::size_t n : {0u, 1u, 7u, 64u, 1000u, 300000u})
+    for (std::size_t chunk : {1u, 16u, 1000u, 32768u}) {
+      std::vector<int> seen(n, 0);
+      bool sizes_ok = true;
+      parallel::for_chunks(n, chunk, [&](std::size_t b, std::size_t e) {
+        if (b % chunk != 0 || e - b > chunk || (e - b < chunk && e != n)) sizes_ok = false;
+        for (std::size_t i = b; i < e; ++i) ++seen[i];
+      });
+      CHECK(sizes_ok);
+      CHECK(std::all_of(seen.begin(), seen.end(), [](int s) { return s == 1; }));
+    }
 }

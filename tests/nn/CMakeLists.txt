@@ -5,3 +5,4 @@ clam_add_test(test_nn_image_torch_reference image_torch_reference.cpp)
 clam_add_test(test_nn_image_layers image_layer_tests.cpp)
 # Its own executable: it replaces the global allocation functions (tests/support/noalloc.hpp).
 clam_add_test(test_nn_image_noalloc image_noalloc.cpp)
+clam_add_test(test_nn_elementwise elementwise_tests.cpp)

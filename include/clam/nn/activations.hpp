@@ -10,7 +10,8 @@
 namespace clam {
 
 namespace detail {
-// CRTP base: Derived provides value(x) and derivative(x, y) as Eigen array expressions.
+// CRTP base: Derived provides value(x) and derivative(x, y) as Eigen array expressions, or
+// gradient(x, y, dy) = dy * derivative when that has a cheaper form.
 template <class Derived, class T>
 class Pointwise : public NoParameters {
  public:
@@ -27,7 +28,10 @@ class Pointwise : public NoParameters {
   void backward(const Mat<T>& x, const Mat<T>& y, const Mat<T>& dy, Mat<T>* dx, Cache&, const Context&) {
     if (!dx) return;
     ensure_shape(*dx, dy.rows(), dy.cols());
-    dx->array() = dy.array() * self().derivative(x.array(), y.array());
+    if constexpr (requires { self().gradient(x.array(), y.array(), dy.array()); })
+      dx->array() = self().gradient(x.array(), y.array(), dy.array());
+    else
+      dx->array() = dy.array() * self().derivative(x.array(), y.array());
   }
 
  protected:
@@ -49,6 +53,10 @@ class Relu : public detail::Pointwise<Relu<T>, T> {
   auto value(const A& x) const { return x.max(T(0)); }
   template <class A, class B>
   auto derivative(const A& x, const B&) const { return (x > T(0)).template cast<T>(); }
+  // dy * derivative as a select: Eigen does not vectorise the bool -> T cast (10x slower).
+  // dy * 0 (not a literal 0) keeps the product's sign of zero and NaNs: bitwise dy * derivative.
+  template <class A, class B, class G>
+  auto gradient(const A& x, const B&, const G& dy) const { return (x > T(0)).select(dy, dy * T(0)); }
 };
 
 template <class T = float>
@@ -63,6 +71,10 @@ class LeakyRelu : public detail::Pointwise<LeakyRelu<T>, T> {
   auto value(const A& x) const { return (x > T(0)).select(x, x * slope_); }
   template <class A, class B>
   auto derivative(const A& x, const B&) const { return (x > T(0)).template cast<T>() * (T(1) - slope_) + slope_; }
+  // dy * derivative as a select (the cast above is not vectorised); bitwise the same, as
+  // (1 - slope) + slope rounds to exactly 1.
+  template <class A, class B, class G>
+  auto gradient(const A& x, const B&, const G& dy) const { return (x > T(0)).select(dy, dy * slope_); }
   T slope() const { return slope_; }
 
  private:
@@ -118,9 +130,11 @@ namespace detail {
 // (unsupported/Eigen/SpecialFunctions, generic_fast_erf_float; within 4e-7 of glibc's erff, i.e.
 // float rounding level). glibc's scalar erff costs ~25 ns per element and, as a scalar functor,
 // also keeps the rest of the GELU expression (exp included) from vectorising.
-// out = erf(scale * in); out may be in. Chunks of 256 on the stack: no heap, one pass over memory.
-template <class T>
-void erf_scaled(const T* in, T* out, Index n, T scale) {
+// For each chunk of up to 256 elements of in[0, n): erf(scale * in) into a stack chunk, then
+// use(i, len, erf_chunk) while the chunk is in registers / L1, so a caller's formula around the
+// erf costs no pass over memory of its own.
+template <class T, class Use>
+void erf_scaled_chunks(const T* in, Index n, T scale, Use&& use) {
   using Chunk = Eigen::Array<T, Eigen::Dynamic, 1, 0, 256, 1>;
   for (Index i = 0; i < n; i += 256) {
     const Index len = std::min<Index>(256, n - i);
@@ -138,7 +152,8 @@ void erf_scaled(const T* in, T* out, Index n, T scale) {
     q = x2 * q + T(-1.68282697438203e-03);
     q = x2 * q + T(-7.37332916720468e-03);
     q = x2 * q + T(-1.42647390514189e-02);
-    Eigen::Map<Eigen::Array<T, Eigen::Dynamic, 1>>(out + i, len) = p / q;
+    const Chunk erf = p / q;
+    use(i, len, erf);
   }
 }
 }  // namespace detail
@@ -157,11 +172,13 @@ class Gelu : public detail::Pointwise<Gelu<T>, T> {
     ensure_shape(y, x.rows(), x.cols());
     if (approx_ == GeluApproximation::none) {
       if constexpr (std::is_same_v<T, float>) {
-        if (y.data() != x.data()) {
-          detail::erf_scaled(x.data(), y.data(), x.size(), T(M_SQRT1_2));  // y = erf(x / sqrt 2), then in place
-          y.array() = T(0.5) * x.array() * (T(1) + y.array());
-          return;
-        }
+        const T* xd = x.data();
+        T* yd = y.data();
+        detail::erf_scaled_chunks(xd, x.size(), T(M_SQRT1_2), [&](Index i, Index len, const auto& erf) {
+          const Eigen::Map<const Eigen::Array<T, Eigen::Dynamic, 1>> xi(xd + i, len);
+          Eigen::Map<Eigen::Array<T, Eigen::Dynamic, 1>>(yd + i, len) = T(0.5) * xi * (T(1) + erf);
+        });
+        return;
       }
       {
         y.array() = T(0.5) * x.array() * (T(1) + (x.array() * T(M_SQRT1_2)).unaryExpr([](T v) { return std::erf(v); }));
@@ -178,12 +195,15 @@ class Gelu : public detail::Pointwise<Gelu<T>, T> {
     if (approx_ == GeluApproximation::none) {
       const T inv_sqrt_2pi = T(0.5 * M_2_SQRTPI * M_SQRT1_2);  // 1/sqrt(2 pi)
       if constexpr (std::is_same_v<T, float>) {
-        const bool alias = dx->data() == dy.data() || dx->data() == x.data();  // dx holds erf first
-        if (!alias) {
-          detail::erf_scaled(x.data(), dx->data(), x.size(), T(M_SQRT1_2));
-          dx->array() = dy.array() * (T(0.5) * (T(1) + dx->array()) + xa * inv_sqrt_2pi * (T(-0.5) * xa.square()).exp());
-          return;
-        }
+        const T* xd = x.data();
+        const T* gd = dy.data();
+        T* od = dx->data();
+        detail::erf_scaled_chunks(xd, x.size(), T(M_SQRT1_2), [&](Index i, Index len, const auto& erf) {
+          using A = Eigen::Array<T, Eigen::Dynamic, 1>;
+          const Eigen::Map<const A> xi(xd + i, len), gi(gd + i, len);
+          Eigen::Map<A>(od + i, len) = gi * (T(0.5) * (T(1) + erf) + xi * inv_sqrt_2pi * (T(-0.5) * xi.square()).exp());
+        });
+        return;
       }
       dx->array() = dy.array() * (T(0.5) * (T(1) + (xa * T(M_SQRT1_2)).unaryExpr([](T v) { return std::erf(v); })) + xa * inv_sqrt_2pi * (T(-0.5) * xa.square()).exp());
     } else {

@@ -12,6 +12,8 @@
 #include "../core/gemm.hpp"
 #include "../core/layer.hpp"
 #include "../core/phase_timer.hpp"
+#include "../core/row_sums.hpp"
+#include "dropout.hpp"
 #include "linear.hpp"
 
 namespace clam {
@@ -26,11 +28,14 @@ class MultiHeadAttention {
     double dropout = 0.0;  // on the attention probabilities, training only
   };
   struct Cache {
-    Mat<T> q, k, v;   // projections (d, N)
+    // Projections, one buffer per input so that each is one product: self-attention keeps
+    // [q; k; v] (3d, N) in x_proj; cross-attention q (d, Nq) in x_proj and [k; v] (2d, Nk) in
+    // mem_proj. d_x_proj / d_mem_proj are their gradients.
+    Mat<T> x_proj, mem_proj;
     Mat<T> probs;     // (Lk, Lq * heads * B), softmax output per (b, h) block
     Mat<T> drop;      // dropout mask on probs (empty if none)
     Mat<T> heads;     // concatenated head outputs (d, Nq), input of out_proj
-    Mat<T> dheads, dq, dk, dv, scores, tmp;  // backward scratch
+    Mat<T> dheads, d_x_proj, d_mem_proj, scores, tmp;  // backward scratch
   };
 
   explicit MultiHeadAttention(const Config& c)
@@ -60,34 +65,39 @@ class MultiHeadAttention {
 
   // Self-attention.
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
-    project(x, 0, c.q);
-    project(x, 1, c.k);
-    project(x, 2, c.v);
-    attend(c, y, ctx, ctx.seq_len, ctx.seq_len, ctx.key_padding, cfg_.causal);
+    project(x, 0, 3, c.x_proj);
+    const Index d = cfg_.dim;
+    attend(c, c.x_proj.topRows(d), c.x_proj.middleRows(d, d), c.x_proj.bottomRows(d), y, ctx, ctx.seq_len, ctx.seq_len,
+           ctx.key_padding, cfg_.causal);
   }
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
-    attend_backward(c, dy, ctx, ctx.seq_len, ctx.seq_len);
-    project_backward(x, 0, c.dq, dx, false, c);
-    project_backward(x, 1, c.dk, dx, true, c);
-    project_backward(x, 2, c.dv, dx, true, c);
+    const Index d = cfg_.dim;
+    ensure_shape(c.d_x_proj, 3 * d, x.cols());
+    attend_backward(c, c.x_proj.topRows(d), c.x_proj.middleRows(d, d), c.x_proj.bottomRows(d), c.d_x_proj.topRows(d),
+                    c.d_x_proj.middleRows(d, d), c.d_x_proj.bottomRows(d), dy, ctx, ctx.seq_len, ctx.seq_len);
+    project_backward(x, 0, 3, c.d_x_proj, dx, false);
   }
 
   // Cross-attention: queries from x (ctx.seq_len per sequence), keys/values from memory
   // (ctx.memory_seq_len per sequence, same number of sequences).
   void forward_cross(const Mat<T>& x, const Mat<T>& memory, Mat<T>& y, Cache& c, const Context& ctx) const {
-    project(x, 0, c.q);
-    project(memory, 1, c.k);
-    project(memory, 2, c.v);
-    attend(c, y, ctx, ctx.seq_len, ctx.memory_seq_len, ctx.memory_padding, false);
+    project(x, 0, 1, c.x_proj);
+    project(memory, 1, 2, c.mem_proj);
+    const Index d = cfg_.dim;
+    attend(c, c.x_proj.topRows(d), c.mem_proj.topRows(d), c.mem_proj.bottomRows(d), y, ctx, ctx.seq_len, ctx.memory_seq_len,
+           ctx.memory_padding, false);
   }
   // Writes dL/dx into *dx and ADDS dL/dmemory into *dmemory (memory feeds several layers).
   void backward_cross(const Mat<T>& x, const Mat<T>& memory, const Mat<T>& dy, Mat<T>* dx, Mat<T>* dmemory, Cache& c,
                       const Context& ctx) {
-    attend_backward(c, dy, ctx, ctx.seq_len, ctx.memory_seq_len);
-    project_backward(x, 0, c.dq, dx, false, c);
+    const Index d = cfg_.dim;
+    ensure_shape(c.d_x_proj, d, x.cols());
+    ensure_shape(c.d_mem_proj, 2 * d, memory.cols());
+    attend_backward(c, c.x_proj.topRows(d), c.mem_proj.topRows(d), c.mem_proj.bottomRows(d), c.d_x_proj.topRows(d),
+                    c.d_mem_proj.topRows(d), c.d_mem_proj.bottomRows(d), dy, ctx, ctx.seq_len, ctx.memory_seq_len);
+    project_backward(x, 0, 1, c.d_x_proj, dx, false);
     if (dmemory && dmemory->size() == 0) *dmemory = Mat<T>::Zero(memory.rows(), memory.cols());
-    project_backward(memory, 1, c.dk, dmemory, true, c);
-    project_backward(memory, 2, c.dv, dmemory, true, c);
+    project_backward(memory, 1, 2, c.d_mem_proj, dmemory, true);
   }
 
   // Attention probabilities of the last forward, block (b, h): (Lk, Lq).
@@ -96,36 +106,40 @@ class MultiHeadAttention {
   }
 
  private:
-  void project(const Mat<T>& x, int which, Mat<T>& out) const {
+  // out = rows [first * d, (first + count) * d) of in_proj applied to x, plus their bias: one
+  // product for q, k and v together (or k and v), bias first and the product added to it.
+  void project(const Mat<T>& x, Index first, Index count, Mat<T>& out) const {
     if (x.rows() != cfg_.dim)
       throw ShapeError("MultiHeadAttention: input has " + std::to_string(x.rows()) + " features, expected " + std::to_string(cfg_.dim));
     const Index d = cfg_.dim;
-    ensure_shape(out, d, x.cols());
+    ensure_shape(out, count * d, x.cols());
     {
-      CLAM_PHASE("gemm fwd");
-      product_into(out, in_w_.value().middleRows(which * d, d), x);  // core/gemm.hpp: no allocation at any size
+      CLAM_PHASE("bias fwd");
+      out.colwise() = in_b_.value().col(0).segment(first * d, count * d);
     }
-    CLAM_PHASE("bias fwd");
-    out.colwise() += in_b_.value().col(0).segment(which * d, d);
+    CLAM_PHASE("gemm fwd");
+    product_add(out, in_w_.value().middleRows(first * d, count * d), x);  // core/gemm.hpp: no allocation at any size
   }
-  // dL/dW, dL/db for one third of in_proj; the input gradient is written (accumulate=false) or added.
-  void project_backward(const Mat<T>& x, int which, const Mat<T>& dout, Mat<T>* dx, bool accumulate, Cache& c) {
+  // dL/dW, dL/db for those rows from their output gradient dout; the input gradient is written
+  // (accumulate = false) or added.
+  void project_backward(const Mat<T>& x, Index first, Index count, const Mat<T>& dout, Mat<T>* dx, bool accumulate) {
     const Index d = cfg_.dim;
+    const auto w = in_w_.value().middleRows(first * d, count * d);
     {
       CLAM_PHASE("gemm dW");
-      in_w_.grad().middleRows(which * d, d).noalias() += dout * x.transpose();
+      in_w_.grad().middleRows(first * d, count * d).noalias() += dout * x.transpose();
     }
     {
       CLAM_PHASE("bias grad");
-      in_b_.grad().col(0).segment(which * d, d) += dout.rowwise().sum();
+      add_row_sums(in_b_.grad().col(0).segment(first * d, count * d), dout);
     }
     if (!dx) return;
     CLAM_PHASE("gemm dx");
     if (!accumulate) {
       ensure_shape(*dx, d, x.cols());
-      dx->noalias() = in_w_.value().middleRows(which * d, d).transpose() * dout;
+      dx->noalias() = w.transpose() * dout;
     } else {
-      dx->noalias() += in_w_.value().middleRows(which * d, d).transpose() * dout;
+      dx->noalias() += w.transpose() * dout;
     }
   }
 
@@ -135,17 +149,20 @@ class MultiHeadAttention {
                        " does not divide " + std::to_string(n) + " columns");
   }
 
-  void attend(Cache& c, Mat<T>& y, const Context& ctx, Index Lq, Index Lk, const PaddingMask* pad, bool causal) const {
-    check_layout(c.q.cols(), Lq, "query");
-    check_layout(c.k.cols(), Lk, "key");
-    const Index B = c.q.cols() / Lq, H = cfg_.heads, dh = cfg_.dim / H;
-    if (c.k.cols() / Lk != B) throw ShapeError("MultiHeadAttention: query and memory hold different numbers of sequences");
+  // q, k, v: (d, columns) row blocks of the projection buffers.
+  template <class Q, class K, class V>
+  void attend(Cache& c, const Q& q, const K& k, const V& v, Mat<T>& y, const Context& ctx, Index Lq, Index Lk, const PaddingMask* pad,
+              bool causal) const {
+    check_layout(q.cols(), Lq, "query");
+    check_layout(k.cols(), Lk, "key");
+    const Index B = q.cols() / Lq, H = cfg_.heads, dh = cfg_.dim / H;
+    if (k.cols() / Lk != B) throw ShapeError("MultiHeadAttention: query and memory hold different numbers of sequences");
     if (pad && (pad->rows() != Lk || pad->cols() != B))
       throw ShapeError("MultiHeadAttention: padding mask is " + detail::shape_str(pad->rows(), pad->cols()) + ", expected " +
                        detail::shape_str(Lk, B));
     const T scale = T(1) / std::sqrt(T(dh));
     ensure_shape(c.probs, Lk, Lq * H * B);
-    ensure_shape(c.heads, cfg_.dim, c.q.cols());
+    ensure_shape(c.heads, cfg_.dim, q.cols());
     const bool use_drop = ctx.training && cfg_.dropout > 0;
     if (use_drop) {
       if (!ctx.rng) throw ConfigError("MultiHeadAttention: dropout in training needs Context::rng");
@@ -159,7 +176,7 @@ class MultiHeadAttention {
       for (Index h = 0; h < H; ++h) {
         auto P = c.probs.middleCols((b * H + h) * Lq, Lq);
         // Product first, then scale in place: `(A * B) * s` would evaluate A * B into a heap temporary.
-        P.noalias() = c.k.block(h * dh, b * Lk, dh, Lk).transpose() * c.q.block(h * dh, b * Lq, dh, Lq);
+        P.noalias() = k.block(h * dh, b * Lk, dh, Lk).transpose() * q.block(h * dh, b * Lq, dh, Lq);
         P *= scale;
         for (Index j = 0; j < Lq; ++j) {
           auto col = P.col(j);
@@ -176,27 +193,26 @@ class MultiHeadAttention {
         if (use_drop) {
           auto D = c.drop.middleCols((b * H + h) * Lq, Lq);
           const T keep = T(1.0 / (1.0 - cfg_.dropout));
-          for (Index j = 0; j < Lq; ++j)
-            for (Index i = 0; i < Lk; ++i) D(i, j) = ctx.rng->uniform() < cfg_.dropout ? T(0) : keep;
+          detail::fill_dropout_mask(*ctx.rng, D.data(), Lk * Lq, cfg_.dropout, keep);  // D is contiguous, column by column
           ensure_shape(c.tmp, Lk, Lq);  // an expression operand would make the product allocate a temporary
           c.tmp = P.cwiseProduct(D);
-          c.heads.block(h * dh, b * Lq, dh, Lq).noalias() = c.v.block(h * dh, b * Lk, dh, Lk) * c.tmp;
+          c.heads.block(h * dh, b * Lq, dh, Lq).noalias() = v.block(h * dh, b * Lk, dh, Lk) * c.tmp;
         } else {
-          c.heads.block(h * dh, b * Lq, dh, Lq).noalias() = c.v.block(h * dh, b * Lk, dh, Lk) * P;
+          c.heads.block(h * dh, b * Lq, dh, Lq).noalias() = v.block(h * dh, b * Lk, dh, Lk) * P;
         }
       }
     typename Linear<T>::Cache lc;
     out_.forward(c.heads, y, lc, ctx);
   }
 
-  void attend_backward(Cache& c, const Mat<T>& dy, const Context& ctx, Index Lq, Index Lk) {
+  // dq, dk, dv: row blocks of the gradient buffers, shaped like q, k, v; every element is written.
+  template <class Q, class K, class V, class DQ, class DK, class DV>
+  void attend_backward(Cache& c, const Q& q, const K& k, const V& v, DQ dq, DK dk, DV dv, const Mat<T>& dy, const Context& ctx,
+                       Index Lq, Index Lk) {
     typename Linear<T>::Cache lc;
     out_.backward(c.heads, dy, dy, &c.dheads, lc, ctx);
-    const Index B = c.q.cols() / Lq, H = cfg_.heads, dh = cfg_.dim / H;
+    const Index B = q.cols() / Lq, H = cfg_.heads, dh = cfg_.dim / H;
     const T scale = T(1) / std::sqrt(T(dh));
-    ensure_shape(c.dq, cfg_.dim, c.q.cols());
-    ensure_shape(c.dk, cfg_.dim, c.k.cols());
-    ensure_shape(c.dv, cfg_.dim, c.v.cols());
     ensure_shape(c.scores, Lk, Lq);
     const bool use_drop = c.drop.size() > 0;
     CLAM_PHASE("attention core bwd");
@@ -208,22 +224,22 @@ class MultiHeadAttention {
           const auto D = c.drop.middleCols((b * H + h) * Lq, Lq);
           ensure_shape(c.tmp, Lk, Lq);
           c.tmp = P.cwiseProduct(D);
-          c.dv.block(h * dh, b * Lk, dh, Lk).noalias() = dO * c.tmp.transpose();
-          c.scores.noalias() = c.v.block(h * dh, b * Lk, dh, Lk).transpose() * dO;
+          dv.block(h * dh, b * Lk, dh, Lk).noalias() = dO * c.tmp.transpose();
+          c.scores.noalias() = v.block(h * dh, b * Lk, dh, Lk).transpose() * dO;
           c.scores.array() *= D.array();
         } else {
-          c.dv.block(h * dh, b * Lk, dh, Lk).noalias() = dO * P.transpose();
-          c.scores.noalias() = c.v.block(h * dh, b * Lk, dh, Lk).transpose() * dO;
+          dv.block(h * dh, b * Lk, dh, Lk).noalias() = dO * P.transpose();
+          c.scores.noalias() = v.block(h * dh, b * Lk, dh, Lk).transpose() * dO;
         }
         // softmax backward per query column: dS = P * (dP - sum(P * dP))
         for (Index j = 0; j < Lq; ++j) {
           const T s = P.col(j).dot(c.scores.col(j));
           c.scores.col(j).array() = P.col(j).array() * (c.scores.col(j).array() - s);
         }
-        c.dq.block(h * dh, b * Lq, dh, Lq).noalias() = c.k.block(h * dh, b * Lk, dh, Lk) * c.scores;
-        c.dq.block(h * dh, b * Lq, dh, Lq) *= scale;
-        c.dk.block(h * dh, b * Lk, dh, Lk).noalias() = c.q.block(h * dh, b * Lq, dh, Lq) * c.scores.transpose();
-        c.dk.block(h * dh, b * Lk, dh, Lk) *= scale;
+        dq.block(h * dh, b * Lq, dh, Lq).noalias() = k.block(h * dh, b * Lk, dh, Lk) * c.scores;
+        dq.block(h * dh, b * Lq, dh, Lq) *= scale;
+        dk.block(h * dh, b * Lk, dh, Lk).noalias() = q.block(h * dh, b * Lq, dh, Lq) * c.scores.transpose();
+        dk.block(h * dh, b * Lk, dh, Lk) *= scale;
       }
   }
 

@@ -1,5 +1,11 @@
 #pragma once
 // LayerNorm over the features of each column (PyTorch nn.LayerNorm(d), biased variance).
+// Memory-bound, so both passes work column by column while the column is in L1: the forward
+// reads x once and writes y (mean and 1 / std per column are kept, not the normalised input);
+// the backward reads x and dy once, recomputes the normalised column, and writes dx, with
+// dgamma / dbeta summed over the columns into per-feature accumulators.
+#include <cmath>
+
 #include "../core/error.hpp"
 #include "../core/layer.hpp"
 #include "../core/phase_timer.hpp"
@@ -16,9 +22,9 @@ class LayerNorm {
     bool affine = true;
   };
   struct Cache {
-    Mat<T> xhat;                                    // normalised input
-    Eigen::Matrix<T, 1, Eigen::Dynamic> rstd;       // 1 / sqrt(var + eps) per column
-    Eigen::Matrix<T, 1, Eigen::Dynamic> tmp;
+    Eigen::Array<T, 1, Eigen::Dynamic> mean, rstd;  // per column: mean, 1 / sqrt(var + eps)
+    Eigen::Array<T, Eigen::Dynamic, 1> xhat;        // backward scratch: one column
+    Eigen::Array<T, Eigen::Dynamic, 1> dgamma, dbeta;  // backward: per-feature sums over the columns
   };
 
   explicit LayerNorm(const Config& c) : cfg_(c), weight_(c.features, c.affine ? 1 : 0), bias_(c.features, c.affine ? 1 : 0) {
@@ -40,46 +46,79 @@ class LayerNorm {
     bias_.value().setZero();
   }
 
+  // y may not alias x: the backward recomputes the normalised input from x.
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context&) const {
     CLAM_PHASE("layernorm fwd");
     const Index d = x.rows(), n = x.cols();
-    ensure_shape(c.xhat, d, n);
+    if (d != cfg_.features)
+      throw ShapeError("LayerNorm: input has " + std::to_string(d) + " features, expected " + std::to_string(cfg_.features));
+    ensure_shape(c.mean, 1, n);
     ensure_shape(c.rstd, 1, n);
     ensure_shape(y, d, n);
-    const T inv_d = T(1) / T(d);
+    const T inv_d = T(1) / T(d), eps = T(cfg_.eps);
     for (Index j = 0; j < n; ++j) {
-      const auto col = x.col(j);
-      const T mean = col.sum() * inv_d;
-      const T var = (col.array() - mean).square().sum() * inv_d;
-      const T r = T(1) / std::sqrt(var + T(cfg_.eps));
+      const auto xj = x.col(j).array();
+      const T mean = xj.sum() * inv_d;
+      const T var = (xj - mean).square().sum() * inv_d;
+      const T r = T(1) / std::sqrt(var + eps);
+      c.mean(j) = mean;
       c.rstd(j) = r;
-      c.xhat.col(j).array() = (col.array() - mean) * r;
+      if (cfg_.affine)
+        y.col(j).array() = (xj - mean) * r * weight_.value().col(0).array() + bias_.value().col(0).array();
+      else
+        y.col(j).array() = (xj - mean) * r;
     }
-    if (cfg_.affine)
-      y.array() = (c.xhat.array().colwise() * weight_.value().col(0).array()).colwise() + bias_.value().col(0).array();
-    else
-      y = c.xhat;
   }
-  void backward(const Mat<T>&, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context&) {
+  // dxhat = dy * gamma; dx = rstd * (dxhat - mean(dxhat) - xhat * mean(dxhat * xhat)).
+  void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context&) {
     CLAM_PHASE("layernorm bwd");
     const Index d = dy.rows(), n = dy.cols();
-    if (cfg_.affine) {
-      weight_.grad().col(0) += (dy.array() * c.xhat.array()).rowwise().sum().matrix();
-      bias_.grad().col(0) += dy.rowwise().sum();
+    if (x.rows() != d || x.cols() != n || c.mean.size() != n)
+      throw ShapeError("LayerNorm::backward: input, gradient and the last forward do not match");
+    if (dx) ensure_shape(*dx, d, n);
+    ensure_shape(c.xhat, d, 1);
+    const bool affine = cfg_.affine;
+    if (affine) {
+      ensure_shape(c.dgamma, d, 1);
+      ensure_shape(c.dbeta, d, 1);
+      c.dgamma.setZero();
+      c.dbeta.setZero();
     }
-    if (!dx) return;
-    ensure_shape(*dx, d, n);
-    // dxhat = dy * gamma; dx = rstd * (dxhat - mean(dxhat) - xhat * mean(dxhat * xhat))
-    if (cfg_.affine)
-      dx->array() = dy.array().colwise() * weight_.value().col(0).array();
-    else
-      *dx = dy;
     const T inv_d = T(1) / T(d);
     for (Index j = 0; j < n; ++j) {
-      auto g = dx->col(j);
-      const T m1 = g.sum() * inv_d;
-      const T m2 = g.dot(c.xhat.col(j)) * inv_d;
-      g.array() = c.rstd(j) * (g.array() - m1 - c.xhat.col(j).array() * m2);
+      const auto gy = dy.col(j).array();
+      {  // one sweep: the normalised column, and its terms of dgamma / dbeta
+        const T* __restrict xj = x.data() + j * d;
+        const T* __restrict gj = dy.data() + j * d;
+        T* __restrict xh = c.xhat.data();
+        const T mean = c.mean(j), r = c.rstd(j);
+        if (affine) {
+          T* __restrict dgamma = c.dgamma.data();
+          T* __restrict dbeta = c.dbeta.data();
+          for (Index i = 0; i < d; ++i) {
+            xh[i] = (xj[i] - mean) * r;
+            dgamma[i] += gj[i] * xh[i];
+            dbeta[i] += gj[i];
+          }
+        } else {
+          for (Index i = 0; i < d; ++i) xh[i] = (xj[i] - mean) * r;
+        }
+      }
+      if (!dx) continue;
+      if (affine) {
+        const auto g = gy * weight_.value().col(0).array();
+        const T m1 = g.sum() * inv_d;
+        const T m2 = (g * c.xhat).sum() * inv_d;
+        dx->col(j).array() = c.rstd(j) * (g - m1 - c.xhat * m2);
+      } else {
+        const T m1 = gy.sum() * inv_d;
+        const T m2 = (gy * c.xhat).sum() * inv_d;
+        dx->col(j).array() = c.rstd(j) * (gy - m1 - c.xhat * m2);
+      }
+    }
+    if (affine) {
+      weight_.grad().col(0) += c.dgamma.matrix();
+      bias_.grad().col(0) += c.dbeta.matrix();
     }
   }
   Param<T>& weight() { return weight_; }

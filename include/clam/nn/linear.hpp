@@ -6,6 +6,7 @@
 #include "../core/gemm.hpp"
 #include "../core/layer.hpp"
 #include "../core/phase_timer.hpp"
+#include "../core/row_sums.hpp"
 
 namespace clam {
 
@@ -68,7 +69,7 @@ class Linear {
     }
     if (cfg_.bias) {
       CLAM_PHASE("bias grad");
-      bias_.grad().col(0) += dy.rowwise().sum();
+      add_row_sums(bias_.grad().col(0), dy);  // core/row_sums.hpp: dy.rowwise().sum(), faster
     }
     if (dx) {
       CLAM_PHASE("gemm dx");
