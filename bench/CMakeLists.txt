@@ -3,7 +3,8 @@ find_package(OpenMP COMPONENTS CXX)
 # One executable per bench/*.cpp, plus variants of it:
 #  - NAME_omp   (OpenMP found): built with -fopenmp, so Eigen threads its matrix products
 #                (Eigen::setNbThreads) and clam's optimizer loops run in parallel;
-#  - NAME_blas  (CLAM_WITH_BLAS=ON): linked to clam::clam_blas, products in OpenBLAS.
+#  - NAME_blas  (CLAM_WITH_BLAS=ON): linked to clam::clam_blas, products in OpenBLAS (and, with
+#                OpenMP, clam's own sweeps threaded as in NAME_omp).
 # OpenMP and BLAS reach these benchmark targets only, never clam::clam. Optimisation flags come
 # from CMAKE_BUILD_TYPE=Release (-O3 -DNDEBUG) and CLAM_NATIVE=ON (-march=native); scripts/bench
 # sets both.
@@ -19,6 +20,11 @@ foreach(src ${CLAM_BENCH_SOURCES})
   if(TARGET clam_blas)
     add_executable(${name}_blas ${src})
     target_link_libraries(${name}_blas PRIVATE clam::clam_blas clam_dev_flags benchmark::benchmark ${CMAKE_DL_LIBS})
+    # OpenMP too, for the library's own sweeps (optimizer, clipping, zeroing: core/parallel.hpp);
+    # the products stay in OpenBLAS's threads, never called from inside a parallel region.
+    if(OpenMP_CXX_FOUND)
+      target_link_libraries(${name}_blas PRIVATE OpenMP::OpenMP_CXX)
+    endif()
   endif()
 endforeach()
 # bench_phases*: the per-phase breakdown of a training step; it alone compiles the CLAM_PHASE
