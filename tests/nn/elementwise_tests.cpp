@@ -15,7 +15,8 @@ using namespace clam;
 namespace {
 template <class T>
 bool same_bits(const Mat<T>& a, const Mat<T>& b) {
-  return a.rows() == b.rows() && a.cols() == b.cols() && std::memcmp(a.data(), b.data(), sizeof(T) * std::size_t(a.size())) == 0;
+  return a.rows() == b.rows() && a.cols() == b.cols() &&
+         (a.size() == 0 || std::memcmp(a.data(), b.data(), sizeof(T) * std::size_t(a.size())) == 0);
 }
 }  // namespace
 
@@ -29,7 +30,7 @@ TEST_CASE("dropout masks: the values and the random stream of one uniform() < p 
     std::vector<T> fast(static_cast<std::size_t>(n)), ref(static_cast<std::size_t>(n));
     detail::fill_dropout_mask(a, fast.data(), n, p, keep);
     for (Index i = 0; i < n; ++i) ref[static_cast<std::size_t>(i)] = b.uniform() < p ? T(0) : keep;
-    const bool values = std::memcmp(fast.data(), ref.data(), sizeof(T) * fast.size()) == 0;
+    const bool values = fast.empty() || std::memcmp(fast.data(), ref.data(), sizeof(T) * fast.size()) == 0;  // memcmp(null) is UB
     return values && a.state() == b.state();
   };
   for (double p : {0.0, 1e-9, 0.1, 0.5, 0.9, 0.999999})
