@@ -12,19 +12,19 @@
 #include <clam/control/runtime_policy.hpp>
 #include <clam/io/checkpoint.hpp>
 #include <clam/models/mlp_variant.hpp>
+#include <clam/robot/arm/command_filter.hpp>
+#include <clam/robot/arm/widowx.hpp>
+#include <clam/robot/protocol/serial_port.hpp>
 #include <clam/robot/rate_loop.hpp>
 #include <clam/robot/robot_interface.hpp>
 #include <clam/robot/safety.hpp>
-#include <clam/robot/serial_port.hpp>
-#include <clam/robot/sim_servo_bus.hpp>
-#include <clam/robot/widowx.hpp>
+#include <clam/robot/testing/sim_servo_bus.hpp>
 
-#include "clam_widowx/command_filter.hpp"
 #include "clam_widowx/demo_task.hpp"
 #ifdef CLAM_WIDOWX_HAVE_MUJOCO
 #include "clam_widowx/mujoco_widowx.hpp"
 #endif
-#include "options.hpp"
+#include "controller_options.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -39,40 +39,10 @@
 
 using namespace clam;
 using namespace clam::robot;
-using clam::widowx::ArmCommand;
-using clam::widowx::format_values;
+using namespace clam::robot::testing;  // the sim backend: the simulated servo bus
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-const char* kUsage = R"(usage: clam-widowx-controller --policy FILE [--backend sim|mujoco|serial] [options]
-
-Runs a saved CLAM run-time policy (clam-train's or clam-widowx-demo-policy's policy.ckpt) on a
-WidowX 250 6-DOF: every tick it reads the observation [q(6), qd(6), gripper, ee xyz, ee rpy]
-(19 values), calls the policy and sends the 7-D action [dx dy dz droll dpitch dyaw gripper]
-through the driver, which enforces the safety limits (docs/widowx.md). Stops after --steps or
---seconds, or on Ctrl-C / SIGTERM; torque is turned off on every exit.
-
-options:
-  --policy FILE          run-time policy checkpoint (required)
-  --backend NAME         sim (default: simulated servo bus on a pty, real serial + driver code),
-                         mujoco (the MuJoCo arm), serial (a real arm)
-  --device PATH          serial device of the U2D2 (serial backend; default /dev/ttyUSB0)
-  --baud N               bus baud rate (serial backend; default 1000000)
-  --rate HZ              control rate (default 5, the BridgeData rate)
-  --steps N              stop after N ticks
-  --seconds S            stop after S seconds of control
-  --dry-run              print the action and the clamped joint goals each tick; no torque
-                         enable, no goal written, nothing moves
-  --home q1,...,q6       home pose reset() moves to (rad; default 0,-0.4,0.4,0,0.8,0)
-  --park q1,...,q6       joint pose to move to before torque off on a normal exit (rad)
-  --target x,y,z         report the final end-effector distance to this point (m)
-  --gripper-closed RAD   gripper servo angle at closed fingers (serial/sim; default -0.35)
-  --gripper-open RAD     gripper servo angle at open fingers (serial/sim; default 1.25)
-  --print-every N        progress line every N ticks (default: once per second)
-  --log-goals FILE       write every joint goal sent (CSV; on sim: as received by the servos)
-  --quiet                only errors and the final summary
-)";
 
 // ---- policy -----------------------------------------------------------------------------------
 
@@ -88,7 +58,7 @@ std::unique_ptr<ActionPolicy<float>> load_policy(const std::string& path) {
 
 // The policy must speak the robot's observation and action: refuse before touching any robot.
 void check_policy_sizes(const ActionPolicy<float>& p, const std::string& path) {
-  const Index obs = Observation::vector_size(6), act = action_dim;
+  const Index obs = Observation::vector_size(6), act = wx250s_action_size;
   if (p.obs_dim() == obs && p.act_dim() == act) return;
   throw std::runtime_error("policy " + path + " expects " + std::to_string(p.obs_dim()) + " observation values and produces " +
                            std::to_string(p.act_dim()) + " action values, but the WidowX observation has " + std::to_string(obs) +
@@ -140,15 +110,17 @@ class Backend {
   virtual void park(const Joints6& q) = 0;
   /// Torque off (idempotent, best effort); returns a line for the log.
   virtual std::string torque_off() = 0;
-  virtual void after_tick() {}
+  /// Called after every tick, `elapsed_s` after the first one started.
+  virtual void after_tick(double /*elapsed_s*/) {}
   virtual std::string describe() const = 0;
   virtual std::vector<GoalRow> goal_rows() const = 0;
   virtual std::string summary() const { return ""; }
 };
 
-WidowXConfig driver_config(const cli::Options& opt, double rate, const Joints6& home, bool sim) {
+WidowXConfig driver_config(const widowx::ControllerOptions& opt, bool sim) {
+  const double rate = opt.rate;
   WidowXConfig c;
-  c.home = home;
+  c.home = opt.home;
   c.control_rate_hz = rate;
   // A goal every period: the time-based profile spans about two periods (400/100 ms at 5 Hz, the
   // driver default), or the arm would only cover a fraction of each step.
@@ -157,44 +129,49 @@ WidowXConfig driver_config(const cli::Options& opt, double rate, const Joints6& 
   // The watchdog must not trip between two ticks at low rates.
   c.safety.watchdog_timeout = std::max<std::chrono::milliseconds>(std::chrono::milliseconds(1000),
                                                                   std::chrono::milliseconds(std::llround(3000.0 / rate)));
-  c.gripper.closed_rad = opt.real("gripper-closed", c.gripper.closed_rad, -pi, pi);
-  c.gripper.open_rad = opt.real("gripper-open", c.gripper.open_rad, -pi, pi);
-  if (sim) {  // a pty on a shared machine: generous time-outs, as in the driver's tests
-    c.bus.timeout = std::chrono::milliseconds(40);
-    c.bus.retries = 3;
-    c.bus.quiet_time = std::chrono::milliseconds(3);
-  }
+  c.gripper.closed_rad = opt.gripper_closed;
+  c.gripper.open_rad = opt.gripper_open;
+  // A pty on a shared machine gets a generous time-out, as in the driver's tests.
+  c.bus.timeout = std::chrono::milliseconds(opt.bus_timeout_ms > 0 ? opt.bus_timeout_ms : sim ? 40 : 20);
+  c.bus.retries = opt.bus_retries;
+  if (sim) c.bus.quiet_time = std::chrono::milliseconds(3);
   return c;
 }
 
 /// The real driver, on a real serial port or on the simulated servo bus.
 class DriverBackend final : public Backend {
  public:
-  DriverBackend(std::unique_ptr<SimServoBus> sim, std::unique_ptr<Transport> port, WidowXConfig cfg)
-      : sim_(std::move(sim)), arm_(std::make_unique<WidowX>(std::move(port), std::move(cfg))) {}
+  DriverBackend(std::unique_ptr<SimServoBus> sim, std::unique_ptr<Transport> port, WidowXConfig cfg, std::vector<widowx::SimFault> faults = {})
+      : sim_(std::move(sim)), arm_(std::make_unique<WidowX>(std::move(port), std::move(cfg))), faults_(std::move(faults)) {}
 
   RobotInterface& robot() override { return *arm_; }
-  ArmCommand preview(const Action& a) override { return widowx::preview_action(*arm_, a); }
+  ArmCommand preview(const Action& a) override { return arm_->preview_action(a); }
   void record_sent() override {
     if (!sim_) append_goal(rows_, std::chrono::duration<double>(Clock::now() - t0_).count(), "driver", arm_->last_goal());
   }
   void park(const Joints6& q) override { arm_->move_to_joints(q); }
   std::string torque_off() override {
+    std::string line;
     try {
-      arm_->disable_torque();  // verified: every servo reads Torque Enable = 0
+      arm_->disable_torque();  // broadcast first, then verified: every servo reads Torque Enable = 0
+      line = "torque off on all 9 servos (Torque Enable read back)";
+    } catch (const TorqueOffError& e) {
+      line = e.what();  // sent but not verified on some servos, or not sent at all (the port failed)
     } catch (const std::exception& e) {
-      return std::string("torque off could not be verified (") + e.what() + "); the driver's destructor retries";
+      line = std::string("torque off failed: ") + e.what();
     }
-    if (sim_) {
-      int on = 0;
-      for (std::uint8_t id : wx250s_all_ids) on += sim_->state(id).torque ? 1 : 0;
-      return on == 0 ? "torque off on all 9 servos (read back from the simulated servos)"
-                     : "torque still on at " + std::to_string(on) + " simulated servos";
-    }
-    return "torque off on all 9 servos (Torque Enable read back)";
+    if (!sim_) return line;
+    int on = 0;
+    for (std::uint8_t id : wx250s_all_ids) on += sim_->state(id).torque ? 1 : 0;
+    const std::string readback = on == 0 ? "torque off on all 9 servos (read back from the simulated servos)"
+                                         : "torque still on at " + std::to_string(on) + " simulated servos";
+    return line.rfind("torque off on all 9", 0) == 0 ? readback : line + "\n" + readback;
   }
-  void after_tick() override {
+  void after_tick(double elapsed_s) override {
     if (!sim_) return;
+    for (widowx::SimFault& f : faults_)
+      if (!f.done && elapsed_s >= f.at_s) inject(f);
+    if (disconnected_) return;
     for (std::uint8_t id : wx250s_all_ids)
       if (sim_->state(id).torque) {
         ++torque_on_ticks_;
@@ -202,7 +179,42 @@ class DriverBackend final : public Backend {
       }
   }
   std::string describe() const override {
-    return sim_ ? "simulated servo bus on " + sim_->device_path() + " (real SerialPort and WidowX driver)" : "WidowX on the serial bus";
+    std::string d = sim_ ? "simulated servo bus on " + sim_->device_path() + " (real SerialPort and WidowX driver)" : "WidowX on the serial bus";
+    for (const std::string& n : arm_->limits().narrowed) d += "\n  servo limit narrower than the model: " + n;
+    return d;
+  }
+  void inject(widowx::SimFault& f) {
+    f.done = true;
+    const auto id = static_cast<std::uint8_t>(f.arg);
+    std::printf("sim fault: %s", f.kind.c_str());
+    if (f.kind == "limp") {
+      for (const auto& j : wx250s_arm_joints)
+        if (j.id == id || j.shadow_id == id) {
+          for (int s : {static_cast<int>(j.id), j.shadow_id})
+            if (s > 0) {
+              sim_->set_limp(static_cast<std::uint8_t>(s), true);
+              sim_->push(static_cast<std::uint8_t>(s), 1.0);
+            }
+        }
+      if (id == wx250s_gripper_joint.id) sim_->set_limp(id, true);
+    } else if (f.kind == "silent") {
+      sim_->set_unresponsive(id, true);
+    } else if (f.kind == "torque-off") {
+      sim_->force_torque_off(id);
+    } else if (f.kind == "corrupt") {
+      RandomFaults rf;
+      rf.corrupt = f.arg;
+      rf.seed = 7;
+      sim_->set_random_faults(rf);
+    } else if (f.kind == "stall") {
+      sim_->stall(std::chrono::milliseconds(std::llround(f.arg)));
+    } else if (f.kind == "disconnect") {
+      sim_->disconnect();
+      disconnected_ = true;
+    }
+    if (f.kind != "disconnect") std::printf(" %g", f.arg);
+    std::printf("\n");
+    std::fflush(stdout);
   }
   std::vector<GoalRow> goal_rows() const override {
     if (!sim_) return rows_;
@@ -253,6 +265,8 @@ class DriverBackend final : public Backend {
   std::vector<GoalRow> rows_;
   Clock::time_point t0_ = Clock::now();
   long long torque_on_ticks_ = 0;
+  std::vector<widowx::SimFault> faults_;
+  bool disconnected_ = false;
 };
 
 #ifdef CLAM_WIDOWX_HAVE_MUJOCO
@@ -287,39 +301,6 @@ class MujocoBackend final : public Backend {
 
 // ---- helpers ----------------------------------------------------------------------------------
 
-std::vector<double> parse_reals(const cli::Options& opt, const std::string& key, std::size_t n) {
-  const std::string v = opt.str(key);
-  std::vector<double> out;
-  std::size_t p = 0;
-  while (p <= v.size()) {
-    const auto q = v.find(',', p);
-    const std::string item = v.substr(p, q == std::string::npos ? std::string::npos : q - p);
-    char* end = nullptr;
-    const double x = std::strtod(item.c_str(), &end);
-    if (item.empty() || *end || !std::isfinite(x)) throw cli::UsageError("--" + key + ": '" + item + "' is not a number");
-    out.push_back(x);
-    if (q == std::string::npos) break;
-    p = q + 1;
-  }
-  if (out.size() != n)
-    throw cli::UsageError("--" + key + ": expected " + std::to_string(n) + " comma-separated values, got " + std::to_string(out.size()));
-  return out;
-}
-
-Joints6 joints_option(const cli::Options& opt, const std::string& key, const Joints6& def) {
-  if (!opt.has(key)) return def;
-  const auto v = parse_reals(opt, key, 6);
-  Joints6 q;
-  for (int i = 0; i < 6; ++i) q[i] = v[static_cast<std::size_t>(i)];
-  const JointLimiter lim = widowx::wx250s_limiter(SafetyConfig{});
-  for (Eigen::Index j = 0; j < 6; ++j)
-    if (!(q[j] >= lim.lower()[j] && q[j] <= lim.upper()[j]))
-      throw cli::UsageError("--" + key + ": " + std::string(wx250s_arm_joints[static_cast<std::size_t>(j)].name) + " = " + std::to_string(q[j]) +
-                            " rad is outside its limits [" + std::to_string(lim.lower()[j]) + ", " + std::to_string(lim.upper()[j]) +
-                            "] (the joint limits less the driver's 0.02 rad margin)");
-  return q;
-}
-
 double ms(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
 
 struct TickStats {
@@ -341,33 +322,20 @@ std::string describe_action(const Action& a) {
 }
 
 int run(int argc, char** argv) {
-  cli::Options opt({"policy", "backend", "device", "baud", "rate", "steps", "seconds", "home", "park", "target", "gripper-closed",
-                    "gripper-open", "print-every", "log-goals"},
-                   {"dry-run", "quiet", "help"});
-  opt.parse(argc, argv);
-  if (opt.has("help")) {
-    std::cout << kUsage;
-    return 0;
-  }
-  const std::string policy_path = opt.required("policy");
-  const std::string backend_name = opt.str("backend", "sim");
-  if (backend_name != "sim" && backend_name != "mujoco" && backend_name != "serial")
-    throw cli::UsageError("--backend: '" + backend_name + "' is not one of sim, mujoco, serial");
-  if (backend_name != "serial" && (opt.has("device") || opt.has("baud")))
-    throw cli::UsageError("--device / --baud apply to --backend serial only");
-  const double rate = opt.real("rate", 5.0, 0.1, backend_name == "serial" ? 50.0 : 200.0);
-  const long long max_steps = opt.integer("steps", 0, 1, 1'000'000'000);
-  const double max_seconds = opt.real("seconds", 0.0, 1e-3, 1e7);
-  const bool dry = opt.flag("dry-run"), quiet = opt.flag("quiet");
-  const Joints6 home = joints_option(opt, "home", widowx::demo::home_pose());
-  const std::optional<Joints6> park = opt.has("park") ? std::optional<Joints6>(joints_option(opt, "park", home)) : std::nullopt;
-  std::optional<Eigen::Vector3d> target;
-  if (opt.has("target")) {
-    const auto t = parse_reals(opt, "target", 3);
-    target = Eigen::Vector3d(t[0], t[1], t[2]);
-  }
-  const long long print_every = opt.integer("print-every", std::max<long long>(1, std::llround(rate)), 1, 1'000'000'000);
-  const std::string log_path = opt.str("log-goals");
+  const auto parsed = widowx::parse_controller_options(argc, argv, widowx::demo::home_pose());
+  if (!parsed) return 0;  // --help
+  const widowx::ControllerOptions& opt = *parsed;
+  const std::string& policy_path = opt.policy;
+  const std::string& backend_name = opt.backend;
+  const double rate = opt.rate;
+  const long long max_steps = opt.steps, max_bus_errors = opt.max_bus_errors;
+  const double max_seconds = opt.seconds;
+  const bool dry = opt.dry_run, quiet = opt.quiet;
+  const Joints6 home = opt.home;
+  const std::optional<Joints6>& park = opt.park;
+  const std::optional<Eigen::Vector3d>& target = opt.target;
+  const long long print_every = opt.print_every > 0 ? opt.print_every : std::max<long long>(1, std::llround(rate));
+  const std::string& log_path = opt.log_goals;
 
   // Signals only set a flag from here on; the driver's monitor thread turns torque off at once
   // even if this loop is stuck, and the loop stops at its next check.
@@ -388,13 +356,13 @@ int run(int argc, char** argv) {
     for (int i = 0; i < 6; ++i) start[static_cast<std::size_t>(i)] = home[i] + offset[i];
     auto sim = std::make_unique<SimServoBus>(SimServoBus::wx250s_servos(start, 0.0));
     auto port = std::make_unique<SerialPort>(SerialPortOptions{sim->device_path(), 1'000'000});
-    backend = std::make_unique<DriverBackend>(std::move(sim), std::move(port), driver_config(opt, rate, home, true));
+    backend = std::make_unique<DriverBackend>(std::move(sim), std::move(port), driver_config(opt, true), opt.sim_faults);
   } else if (backend_name == "serial") {
     SerialPortOptions so;
-    so.device = opt.str("device", "/dev/ttyUSB0");
-    so.baud = static_cast<int>(opt.integer("baud", 1'000'000, 9600, 4'500'000));
+    so.device = opt.device;
+    so.baud = opt.baud;
     baud_to_speed(so.baud);  // an unsupported rate fails here, naming the value
-    backend = std::make_unique<DriverBackend>(nullptr, std::make_unique<SerialPort>(so), driver_config(opt, rate, home, false));
+    backend = std::make_unique<DriverBackend>(nullptr, std::make_unique<SerialPort>(so), driver_config(opt, false));
   } else {
 #ifdef CLAM_WIDOWX_HAVE_MUJOCO
     widowx::MujocoWidowXConfig mc;
@@ -423,6 +391,7 @@ int run(int argc, char** argv) {
   });
   Observation obs;
   Clock::time_point t_start;
+  long long bad_in_row = 0, skipped_ticks = 0;
   try {
     // 3. Home (not in a dry run: reset() turns torque on and moves).
     if (ShutdownSignalGuard::requested()) throw std::runtime_error("stopped before reset");
@@ -442,27 +411,42 @@ int run(int argc, char** argv) {
     std::vector<float> o(static_cast<std::size_t>(policy->obs_dim())), a(static_cast<std::size_t>(policy->act_dim()));
     loop.restart();
     t_start = Clock::now();
+    Action action(wx250s_action_size);
     for (long long tick = 1;; ++tick) {
       if (ShutdownSignalGuard::requested()) break;
       const auto t0 = Clock::now();
-      obs = robot.observe();
-      const Eigen::VectorXd ov = obs.to_vector();
-      for (std::size_t i = 0; i < o.size(); ++i) o[i] = static_cast<float>(ov[static_cast<Eigen::Index>(i)]);
-      const auto ta = Clock::now();
-      policy->act(o, a);
-      const double act_ms = ms(Clock::now() - ta);
-      Action action;
-      for (int i = 0; i < action_dim; ++i) action[i] = a[static_cast<std::size_t>(i)];
-      if (dry) {
-        const ArmCommand c = backend->preview(action);
-        if (!quiet)
-          std::printf("tick %lld: action %s -> would send goal %s rad, gripper %.3f; limits: %s\n", tick, describe_action(action).c_str(),
-                      format_values(c.goal).c_str(), c.gripper, c.limits().c_str());
-      } else {
-        robot.apply_action(action);
-        backend->record_sent();
+      double act_ms = 0;
+      try {
+        obs = robot.observe();
+        const Eigen::VectorXd ov = obs.to_vector();
+        for (std::size_t i = 0; i < o.size(); ++i) o[i] = static_cast<float>(ov[static_cast<Eigen::Index>(i)]);
+        const auto ta = Clock::now();
+        policy->act(o, a);
+        act_ms = ms(Clock::now() - ta);
+        for (Index i = 0; i < action.size(); ++i) action[i] = a[static_cast<std::size_t>(i)];
+        if (dry) {
+          const ArmCommand c = backend->preview(action);
+          if (!quiet)
+            std::printf("tick %lld: action %s -> would send goal %s rad, gripper %.3f; limits: %s\n", tick, describe_action(action).c_str(),
+                        format_values(c.goal).c_str(), c.gripper, c.limits().c_str());
+        } else {
+          robot.apply_action(action);
+          backend->record_sent();
+        }
+        bad_in_row = 0;
+      } catch (const std::exception& e) {
+        // Bad or missing replies after all of the bus's retries: ride out up to --max-bus-errors
+        // such ticks in a row (nothing more is sent this tick; the arm keeps its last goal, at most
+        // one step away). Anything else, or one more, ends the run.
+        if (!is_transient_bus_error(e) || ShutdownSignalGuard::requested() || ++bad_in_row > max_bus_errors) throw;
+        ++skipped_ticks;
+        if (skipped_ticks <= 10)
+          std::printf("bus error on tick %lld, skipped (%lld of %lld allowed in a row): %s\n", tick, bad_in_row, max_bus_errors, e.what());
+        std::fflush(stdout);
+        loop.wait();
+        continue;
       }
-      backend->after_tick();
+      backend->after_tick(std::chrono::duration<double>(Clock::now() - t_start).count());
       stats.add(ms(Clock::now() - t0), act_ms);
       const double elapsed = std::chrono::duration<double>(Clock::now() - t_start).count();
       if (!quiet && !dry && tick % print_every == 0)
@@ -476,7 +460,11 @@ int run(int argc, char** argv) {
       loop.wait();
     }
     stopped_by_signal = ShutdownSignalGuard::requested();
-    obs = robot.observe();  // where the last action left the arm (for the summary)
+    try {
+      obs = robot.observe();  // where the last action left the arm (for the summary)
+    } catch (const std::exception& e) {
+      if (!is_transient_bus_error(e)) throw;  // a bus error here only costs the summary its last reading
+    }
     if (park && !dry && !stopped_by_signal) {
       std::printf("park: moving to %s rad\n", format_values(*park, "%.3f").c_str());
       backend->park(*park);
@@ -508,6 +496,7 @@ int run(int argc, char** argv) {
                   d < widowx::demo::reach_radius ? "within" : "not within", widowx::demo::reach_radius);
     }
   }
+  if (skipped_ticks > 0) std::printf("bus errors: %lld tick(s) skipped\n", skipped_ticks);
   const std::string s = backend->summary();
   if (!s.empty()) std::printf("%s\n", s.c_str());
   if (!log_path.empty()) {
@@ -522,7 +511,7 @@ int run(int argc, char** argv) {
 int main(int argc, char** argv) {
   try {
     return run(argc, argv);
-  } catch (const cli::UsageError& e) {
+  } catch (const widowx::UsageError& e) {
     std::fprintf(stderr, "clam-widowx-controller: %s (see --help)\n", e.what());
     return 2;
   } catch (const std::exception& e) {

@@ -1,6 +1,6 @@
 // Fuzz clam-annotate's loader (load_latent_annotator, lam.ckpt): structured and raw mutations of
-// the continuous and VQ models in tests/fixtures/fuzz/checkpoint/ must load (and annotate) or
-// raise CheckpointError.
+// the continuous, VQ and Transformer models in tests/fixtures/fuzz/checkpoint/ must load (and
+// annotate) or raise CheckpointError.
 #include <doctest/doctest.h>
 
 #include "fuzz/lam_target.hpp"
@@ -10,15 +10,8 @@ using namespace clam_fuzz;
 
 namespace {
 clam::MlpSizes tiny_sizes() {
-  clam::MlpSizes s;
-  s.obs_dim = 3;
-  s.act_dim = 2;
-  s.context = 1;
-  s.latent_dim = 2;
-  s.idm_hidden = s.fdm_hidden = {6};
-  s.decoder_embedding = 4;
-  s.decoder_hidden = {4};
-  return s;
+  return {.obs_dim = 3, .act_dim = 2, .context = 1, .latent_dim = 2, .idm_hidden = {6}, .fdm_hidden = {6}, .decoder_embedding = 4,
+          .decoder_hidden = {4}};
 }
 clam::Normalizer<float> unit(clam::Index dim) { return clam::Normalizer<float>(dim); }
 
@@ -26,17 +19,23 @@ void write_lam_corpus() {
   const std::string dir = corpus_dir("checkpoint");
   const auto s = tiny_sizes();
   {
-    using A = clam::detail::MlpLatentAnnotator<clam::Continuous>;
+    using A = clam::LamAnnotator<clam::LamVariant<clam::Backbone::mlp>, clam::Continuous>;
     auto lam = std::make_shared<A::Lam>(clam::mlp_clam_config<float>(s), 7);
-    A(lam, unit(3), unit(2), true).save(dir + "/lam_continuous.ckpt", "clam-mlp", s, {s.latent_dim});
+    A(lam, s, unit(3), unit(2), true).save(dir + "/lam_continuous.ckpt", "clam-mlp");
   }
   {
-    using A = clam::detail::MlpLatentAnnotator<clam::VectorQuantizer>;
+    using A = clam::LamAnnotator<clam::LamVariant<clam::Backbone::mlp>, clam::VectorQuantizer>;
     typename clam::VectorQuantizer<float>::Config qc;
     qc.latent_dim = s.latent_dim;
     qc.codebook_size = 4;
     auto lam = std::make_shared<A::Lam>(clam::mlp_lam_config<float, clam::VectorQuantizer>(s, qc), 8);
-    A(lam, unit(3), unit(2), false).save(dir + "/lam_vq.ckpt", "lapo", s, qc);
+    A(lam, s, unit(3), unit(2), false).save(dir + "/lam_vq.ckpt", "lapo");
+  }
+  {
+    using A = clam::LamAnnotator<clam::LamVariant<clam::Backbone::transformer>, clam::Continuous>;
+    clam::TransformerSizes t{.shared = s, .dim = 4, .heads = 2, .ff_dim = 8, .encoder_layers = 1, .decoder_layers = 1, .dropout = 0.0};
+    auto lam = std::make_shared<A::Lam>(clam::transformer_clam_config<float>(t), 9);
+    A(lam, t, unit(3), unit(2), true).save(dir + "/lam_transformer.ckpt", "clam-transformer");
   }
 }
 }  // namespace
@@ -51,14 +50,14 @@ TEST_CASE("fuzz corpus: the latent action models in tests/fixtures/fuzz/checkpoi
       CHECK(lam_checkpoint_target(read_file(f), tmp.file("lam.ckpt")));
       ++models;
     }
-  CHECK(models == 2);
+  CHECK(models == 3);
 }
 
 TEST_CASE("fuzz: mutated latent action model checkpoints load and annotate, or raise CheckpointError") {
   std::vector<Bytes> seeds;
   for (const auto& f : corpus("checkpoint", ".ckpt"))
     if (f.find("lam_") != std::string::npos) seeds.push_back(read_file(f));
-  REQUIRE(seeds.size() == 2);
+  REQUIRE(seeds.size() == 3);
   ScratchDir tmp("lam");
   const std::string path = tmp.file("lam.ckpt");
   const std::uint64_t s = seed(20240618);
@@ -75,7 +74,7 @@ TEST_CASE("fuzz: mutated latent action model checkpoints load and annotate, or r
       body.insert(body.end(), reinterpret_cast<const unsigned char*>(&h), reinterpret_cast<const unsigned char*>(&h) + 8);
       b = std::move(body);
     } else {
-      // The sizes and quantizer metadata are what the loader builds the model from.
+      // The stored configuration (lam.config.*) is what the loader builds the model from.
       for (std::size_t k = 0, edits = 1 + m.below(2); k < edits; ++k) {
         if (m.coin(3) && !c.tensors.empty()) {
           auto& t = c.tensors[m.below(c.tensors.size())];

@@ -1,6 +1,8 @@
 // Finite-difference gradient checks (central differences, double) for the image and space-time
 // layers: input and parameter gradients, and that backward accumulates into parameter gradients.
 // Each check prints a "gradcheck" line, so the test log is the table of errors.
+#include "support/gradcheck.hpp"
+
 #include <clam/clam.hpp>
 #include <clam/nn/act_policy_head.hpp>
 #include <clam/nn/cls_tokens.hpp>
@@ -22,37 +24,10 @@
 using namespace clam;
 using M = Mat<double>;
 
-namespace {
-M random_input(Index rows, Index cols, std::uint64_t seed, double lo = -1, double hi = 1) {
-  Rng r(seed);
-  M x(rows, cols);
-  fill_uniform(x, r, lo, hi);
-  return x;
-}
-void report(const char* name, const GradCheckResult& r) {
-  std::printf("gradcheck %-44s input %.2e  params %.2e  accumulate %.2e\n", name, r.input_error, r.param_error, r.accumulate_error);
-  INFO(name << ": " << r.worst);
-  CHECK(r.input_error < 1e-6);
-  CHECK(r.param_error < 1e-6);
-  CHECK(r.accumulate_error < 1e-12);
-}
-// Random parameters everywhere (LayerNorm gains and biases are constants after init), so every
-// parameter influences the output.
-template <class L>
-void randomise(Network<L>& net, std::uint64_t seed) {
-  Rng r(seed);
-  fill_uniform(net.params().value_vector(), r, -0.5, 0.5);
-  for (const auto& e : net.params().entries())
-    if (e.name.find("norm") != std::string::npos && e.name.find("weight") != std::string::npos)
-      for (Index i = 0; i < e.size(); ++i) net.params().values()[e.offset + i] += 1.0;
-}
-template <class L>
-void check(const char* name, const typename L::Config& cfg, const M& x, GradCheckOptions opt = {}, bool random_params = false) {
-  Network<L> net(cfg, 7);
-  if (random_params) randomise(net, 8);
-  report(name, check_layer(net, x, opt));
-}
-}  // namespace
+using gradcheck::check;
+using gradcheck::random_input;
+using gradcheck::randomise;
+using gradcheck::report;
 
 TEST_CASE("gradients: Conv2d (padding, stride, even kernel, no bias, 1x1, several chunks)") {
   using C = Conv2d<double>;
