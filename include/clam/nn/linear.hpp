@@ -5,6 +5,8 @@
 #include "../core/error.hpp"
 #include "../core/gemm.hpp"
 #include "../core/layer.hpp"
+#include "../core/phase_timer.hpp"
+#include "../core/row_sums.hpp"
 
 namespace clam {
 
@@ -45,9 +47,14 @@ class Linear {
     // read-modify-write pass of `y += b` (the same with EIGEN_USE_BLAS, where beta is 1). The
     // products use core/gemm.hpp so that large ones do not allocate Eigen's packing blocks.
     if (cfg_.bias) {
-      y.colwise() = bias_.value().col(0);
+      {
+        CLAM_PHASE("bias fwd");
+        y.colwise() = bias_.value().col(0);
+      }
+      CLAM_PHASE("gemm fwd");
       product_add(y, weight_.value(), x);
     } else {
+      CLAM_PHASE("gemm fwd");
       product_into(y, weight_.value(), x);
     }
   }
@@ -65,12 +72,19 @@ class Linear {
   // expression of shape (in, columns) (a block of a larger gradient, a token map).
   template <class X>
   void backward(const X& x, const Mat<T>& dy) {
-    weight_.grad().noalias() += dy * x.transpose();
-    if (cfg_.bias) bias_.grad().col(0) += dy.rowwise().sum();
+    {
+      CLAM_PHASE("gemm dW");
+      weight_.grad().noalias() += dy * x.transpose();
+    }
+    if (cfg_.bias) {
+      CLAM_PHASE("bias grad");
+      add_row_sums(bias_.grad().col(0), dy);  // core/row_sums.hpp: dy.rowwise().sum(), faster
+    }
   }
   template <class X, class DX>
   void backward(const X& x, const Mat<T>& dy, DX&& dx) {
     backward(x, dy);
+    CLAM_PHASE("gemm dx");
     dx.noalias() = weight_.value().transpose() * dy;
   }
 

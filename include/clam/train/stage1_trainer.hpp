@@ -13,6 +13,7 @@
 #include <string>
 
 #include "../core/error.hpp"
+#include "../core/phase_timer.hpp"
 #include "../data/window_sampler.hpp"
 #include "../io/checkpoint.hpp"
 #include "../loss/loss.hpp"
@@ -20,6 +21,7 @@
 #include "../optim/adam.hpp"
 #include "../optim/clip.hpp"
 #include "../optim/optimizer.hpp"
+#include "../optim/scaled_step.hpp"
 #include "../optim/schedule.hpp"
 #include "../quant/quantizer.hpp"
 #include "progress.hpp"
@@ -78,43 +80,51 @@ class Stage1Trainer {
   std::int64_t step() const { return step_; }
   const Stage1Stats& stats() const { return stats_; }
 
-  // One iteration of Algorithm 1 (1-based iteration number = step() after the call).
+  // One iteration of Algorithm 1 (1-based iteration number = step() after the call). The
+  // clipping is folded into the optimizer updates (optim/scaled_step.hpp), and the decoder's
+  // gradients are zeroed only on the steps that use them: after a step the gradient buffers hold
+  // the unclipped gradients of the last step that computed them.
   void train_step() {
     ++step_;
     const Context ctx = Context::train(rng_);
-    lam_->zero_grad();
-    unl_.next_batch(cfg_.batch_size, window_);
+    const bool decoder_step = step_ % cfg_.decoder_every == 0;
+    const bool decoder_update = decoder_step && cfg_.joint;
+    lam_->idm().zero_grad();
+    lam_->fdm().zero_grad();
+    lam_->quantizer().zero_grad();
+    if (decoder_update) lam_->decoder().zero_grad();
+    {
+      CLAM_PHASE("gather batch");
+      unl_.next_batch(cfg_.batch_size, window_);
+    }
     T aux = 0;
     const T recon = lam_->template reconstruction_pass<Loss>(window_, cache_, ctx, T(1), &aux);
     lam_->quantizer().net().update(cache_.z_e, cache_.quant);
-    const bool decoder_step = step_ % cfg_.decoder_every == 0;
     T action = 0;
-    if (decoder_step && cfg_.joint) {
-      lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
+    if (decoder_update) {
+      {
+        CLAM_PHASE("gather batch");
+        lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
+      }
       action = lam_->template action_pass<Loss>(lab_window_, lab_actions_, cache_, ctx, T(cfg_.beta), true);
     }
     const double f = sched_.factor(step_ - 1);
     // A quantizer with parameters (a VQ codebook learned by gradient) is stepped with the LAM;
     // buffers (an EMA codebook) never are.
     const bool step_quant = lam_->quantizer().params().count() > 0;
-    if (cfg_.clip > 0) {
-      if (step_quant)
-        clip_grad_norm(T(cfg_.clip), lam_->idm().params(), lam_->fdm().params(), lam_->quantizer().params());
-      else
-        clip_grad_norm(T(cfg_.clip), lam_->idm().params(), lam_->fdm().params());
-    }
-    idm_opt_.step(lam_->idm().params(), f);
-    fdm_opt_.step(lam_->fdm().params(), f);
-    if (step_quant) quant_opt_.step(lam_->quantizer().params(), f);
-    if (decoder_step && cfg_.joint) {
-      if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), lam_->decoder().params());
-      dec_opt_.step(lam_->decoder().params(), 1.0);
-    }
+    T coef = T(1);  // clip_grad_norm's factor over IDM + FDM (+ quantizer)
+    if (cfg_.clip > 0)
+      coef = clip_coefficient(T(cfg_.clip), step_quant ? grad_norm(lam_->idm().params(), lam_->fdm().params(), lam_->quantizer().params())
+                                                       : grad_norm(lam_->idm().params(), lam_->fdm().params()));
+    step_scaled(idm_opt_, lam_->idm().params(), f, coef);
+    step_scaled(fdm_opt_, lam_->fdm().params(), f, coef);
+    if (step_quant) step_scaled(quant_opt_, lam_->quantizer().params(), f, coef);
+    if (decoder_update) step_decoder();
     const double a = 0.98;
     stats_.step = step_;
     stats_.recon = step_ == 1 ? recon : a * stats_.recon + (1 - a) * recon;
     stats_.aux = step_ == 1 ? aux : a * stats_.aux + (1 - a) * aux;
-    if (decoder_step && cfg_.joint) stats_.action = stats_.action == 0 ? action : a * stats_.action + (1 - a) * action;
+    if (decoder_update) stats_.action = stats_.action == 0 ? action : a * stats_.action + (1 - a) * action;
   }
 
   // Runs until cfg.steps (continuing from a resumed step), with progress and optional CSV.
@@ -137,8 +147,7 @@ class Stage1Trainer {
       lam_->decoder().zero_grad();
       lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
       const T loss = lam_->template action_pass<Loss>(lab_window_, lab_actions_, cache_, ctx, T(cfg_.beta), false);
-      if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), lam_->decoder().params());
-      dec_opt_.step(lam_->decoder().params(), 1.0);
+      step_decoder();
       stats_.action = s == 0 ? loss : 0.98 * stats_.action + 0.02 * loss;
       log.log(s + 1, {stats_.action});
     }
@@ -206,6 +215,11 @@ class Stage1Trainer {
   // keeps the name of earlier checkpoints: "trainer.quantizer_rng".
   using Quant = typename Lam::QuantNet;
   static constexpr const char* kQuantizerState = "trainer.quantizer_";
+  // The decoder's clipped update (its own norm and optimizer).
+  void step_decoder() {
+    const T coef = cfg_.clip > 0 ? clip_coefficient(T(cfg_.clip), grad_norm(lam_->decoder().params())) : T(1);
+    step_scaled(dec_opt_, lam_->decoder().params(), 1.0, coef);
+  }
   Lam* lam_;
   Config cfg_;
   WindowSampler<T> unl_, lab_;
