@@ -85,7 +85,8 @@ inline bool dataset_target(const std::string& dir) {
     const auto d = clam::TrajectoryDataset<float>::load(dir, clam::ActionsOnLoad::optional);
     clam::Index total = 0;
     for (clam::Index e = 0; e < d.num_episodes(); ++e) total += d.episode_length(e);
-    if (total != d.size() || !d.observations().allFinite() || (d.has_actions() && d.actions().cols() != d.size()))
+    const bool observations_ok = d.is_image() ? d.frames().size() == d.size() : d.observations().allFinite();
+    if (total != d.size() || !observations_ok || (d.has_actions() && d.actions().cols() != d.size()))
       throw UnexpectedOutcome("a loaded data set breaks its invariants");
     return true;
   } catch (const clam::DataError&) {

@@ -239,6 +239,15 @@ std::vector<T> read_npy_float(const std::string& path, NpyHeader& h) {
   return out;
 }
 
+// Reads a uint8 array as bytes (image frames: kept as uint8 in memory, data/frame_store.hpp).
+inline std::vector<std::uint8_t> read_npy_u8(const std::string& path, NpyHeader& h) {
+  h = read_npy_header(path);
+  if (h.descr != "|u1" && h.descr != "<u1") throw DataError(path + ": dtype '" + h.descr + "' is not uint8");
+  std::vector<std::uint8_t> out;
+  detail::read_npy_data<std::uint8_t>(path, h, out);
+  return out;
+}
+
 // Reads an integer array (int64 or int32 on disk).
 inline std::vector<std::int64_t> read_npy_int(const std::string& path, NpyHeader& h) {
   h = read_npy_header(path);

@@ -16,6 +16,7 @@
 #include "../data/window_sampler.hpp"
 #include "../io/checkpoint.hpp"
 #include "../loss/mse.hpp"
+#include "../models/observation_kind.hpp"
 #include "../optim/adam.hpp"
 #include "../optim/clip.hpp"
 #include "../optim/schedule.hpp"
@@ -75,12 +76,10 @@ class Stage1Trainer {
     require(cfg_.decoder_every >= 1, "Stage1Trainer: decoder_every (K) must be >= 1 (got " + std::to_string(cfg_.decoder_every) + ")");
     require(cfg_.beta >= 0, "Stage1Trainer: beta must be >= 0");
     require(cfg_.clip >= 0, "Stage1Trainer: clip must be >= 0");
-    if (unlabeled.obs_dim() != lam.obs_dim())
-      throw DataError("Stage1Trainer: unlabelled observations have " + std::to_string(unlabeled.obs_dim()) + " features, the model " +
-                      std::to_string(lam.obs_dim()));
-    if (labeled.obs_dim() != lam.obs_dim() || labeled.act_dim() != lam.act_dim())
-      throw DataError("Stage1Trainer: the labelled set must have " + std::to_string(lam.obs_dim()) + " observation and " +
-                      std::to_string(lam.act_dim()) + " action features (got " + std::to_string(labeled.obs_dim()) + " and " +
+    require_observations_fit(lam, unlabeled, "Stage1Trainer: the unlabelled set");
+    require_observations_fit(lam, labeled, "Stage1Trainer: the labelled set");
+    if (labeled.act_dim() != lam.act_dim())
+      throw DataError("Stage1Trainer: the labelled set must have " + std::to_string(lam.act_dim()) + " action features (got " +
                       std::to_string(labeled.act_dim()) + ")");
     sched_ = cfg_.warmup_steps > 0 ? LrSchedule::linear_warmup(cfg_.warmup_steps, cfg_.warmup_start) : LrSchedule::constant();
   }

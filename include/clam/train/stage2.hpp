@@ -4,6 +4,7 @@
 #include <string>
 
 #include "../data/window_sampler.hpp"
+#include "../models/observation_kind.hpp"
 #include "supervised.hpp"
 
 namespace clam {
@@ -19,8 +20,7 @@ struct Annotation {
 template <class Lam>
 Annotation<typename Lam::Scalar> annotate(const Lam& lam, const TrajectoryDataset<typename Lam::Scalar>& data, Index batch = 512) {
   using T = typename Lam::Scalar;
-  if (data.obs_dim() != lam.obs_dim())
-    throw DataError("annotate: data has " + std::to_string(data.obs_dim()) + " observation features, the model " + std::to_string(lam.obs_dim()));
+  require_observations_fit(lam, data, "annotate: the data set");
   WindowSampler<T> sampler(data, lam.context());
   Annotation<T> out;
   out.windows = sampler.windows();
