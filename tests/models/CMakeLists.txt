@@ -1,3 +1,4 @@
 clam_add_test(test_models_lam latent_action_model.cpp)
 clam_add_test(test_models_transformer transformer_variant.cpp)
 clam_add_test(test_models_transformer_noalloc transformer_noalloc.cpp)
+clam_add_test(test_models_st_vivit st_vivit.cpp)
