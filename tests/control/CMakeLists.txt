@@ -1,1 +1,2 @@
 clam_add_test(test_control_runtime_policy runtime_policy.cpp)
+clam_add_test(test_control_image_policy image_policy.cpp)
