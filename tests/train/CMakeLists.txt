@@ -1,1 +1,2 @@
 clam_add_test(test_train_methods methods.cpp)
+clam_add_test(test_train_act_methods act_methods.cpp)

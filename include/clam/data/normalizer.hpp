@@ -5,6 +5,7 @@
 #include <cmath>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "../core/error.hpp"
@@ -18,6 +19,12 @@ class Normalizer {
  public:
   Normalizer() = default;
   explicit Normalizer(Index dim) : mean_(Vec<T>::Zero(dim)), std_(Vec<T>::Ones(dim)), inv_std_(Vec<T>::Ones(dim)) {}
+  // Given statistics (e.g. a FrameStore's per-channel normalisation); deviations must be positive.
+  Normalizer(Vec<T> mean, Vec<T> stddev) : mean_(std::move(mean)), std_(std::move(stddev)) {
+    if (mean_.size() != std_.size() || !mean_.allFinite() || !std_.allFinite() || (std_.array() <= T(0)).any())
+      throw ConfigError("Normalizer: need as many finite means as positive finite deviations");
+    inv_std_ = std_.cwiseInverse();
+  }
 
   void fit(const Mat<T>& x, double min_std = 1e-6) {
     if (x.cols() < 1) throw DataError("Normalizer::fit: no samples");

@@ -34,9 +34,10 @@ template <class T = float>
 using StateActPolicy = Sequential<StateTokens<T>, ActPolicyHead<T>>;
 
 // The sizes of an ACT-style policy, shared by the image and the state form. Defaults: the head's
-// (width 512 as the paper's "k x 512" queries, 8 heads, feed-forward 2048, 3 layers, dropout 0.1;
-// chunk 5 = 1 s at 5 Hz comes from MlpSizes::chunk) and IMPALA's channels.
+// (chunk 5, width 512 as the paper's "k x 512" queries, 8 heads, feed-forward 2048, 3 layers,
+// dropout 0.1) and IMPALA's channels.
 struct ActPolicySizes {
+  Index chunk = 5;  // k steps per call (the paper's: 1 s at 5 Hz)
   Index dim = 512, heads = 8, ff_dim = 2048, layers = 3;
   double dropout = 0.1;
   bool causal = true;  // step i of the chunk attends to steps <= i (the paper's causal decoder)

@@ -10,12 +10,27 @@
 
 #include "../control/action_policy.hpp"
 #include "../data/trajectory_dataset.hpp"
+#include "../models/act_policy.hpp"
 #include "../models/mlp_variant.hpp"
 #include "../models/transformer_variant.hpp"
 #include "metrics.hpp"
 #include "progress.hpp"
 
 namespace clam {
+
+// The policy family every method of a run ends with (equal conditions across methods):
+//   mlp  an MLP o_t -> a_t (or z_t .. z_{t+chunk-1}); the state experiment's policies;
+//   act  an ACT-style chunked policy (models/act_policy.hpp): k learned queries cross-attending
+//        to observation tokens (IMPALA feature-map tokens for frames, StateTokens for states),
+//        trained on chunk targets a_t .. a_{t+k-1} (or z_t ..); image data needs it.
+enum class PolicyKind { mlp, act };
+
+inline const char* policy_kind_name(PolicyKind p) { return p == PolicyKind::act ? "act" : "mlp"; }
+inline PolicyKind parse_policy_kind(const std::string& s) {
+  if (s == "mlp") return PolicyKind::mlp;
+  if (s == "act") return PolicyKind::act;
+  throw ConfigError("unknown policy family '" + s + "' (known: mlp, act)");
+}
 
 struct MethodConfig {
   std::string method = "clam-mlp";
@@ -24,6 +39,8 @@ struct MethodConfig {
   // (paper defaults). Their shared sizes (obs / act / context / latent, action decoder and latent
   // policy) come from `sizes`: transformer.shared is not read.
   TransformerSizes transformer;
+  PolicyKind policy = PolicyKind::mlp;  // the policy family of every method (see PolicyKind)
+  ActPolicySizes act_policy;            // its sizes and chunk when policy = act
   std::int64_t lam_steps = 5000;       // stage 1 (N_C); also DynaMo pretraining
   std::int64_t idm_steps = 3000;       // VPT's supervised IDM
   std::int64_t policy_steps = 3000;    // stage 2 latent policy, every BC policy, LAPA's two policy phases

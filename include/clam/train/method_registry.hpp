@@ -77,6 +77,9 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
   c.sizes.obs_dim = any->obs_dim();
   c.sizes.act_dim = data.labeled && data.labeled->has_actions() ? data.labeled->act_dim() : any->act_dim();
   detail::require_data(info, data);
+  if (any->is_image() && c.policy == PolicyKind::mlp)
+    throw ConfigError(info.name + ": the data holds " + any->describe_observations() +
+                      "; an MLP policy reads state vectors (use policy = act, the ACT-style policy on CNN tokens)");
   TrainedPolicy t = info.train(info, c, data);
   t.report.method = info.name;
   t.report.train_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

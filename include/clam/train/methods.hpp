@@ -4,3 +4,4 @@
 // clam-annotate reads it (latent_annotator.hpp). One include for tools that train by name.
 #include "latent_annotator.hpp"
 #include "method_registry.hpp"
+#include "policy_loader.hpp"

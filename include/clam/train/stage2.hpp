@@ -11,21 +11,24 @@ namespace clam {
 
 template <class T>
 struct Annotation {
-  Mat<T> observations;  // o_t of every transition, (obs_dim, n), in window order
+  Mat<T> observations;  // o_t of every transition, (obs_dim, n), in window order (empty unless asked for)
   Mat<T> latents;       // z_t = q(IDM(o_{t-H..t+1})), (latent_dim, n)
   std::vector<WindowRef> windows;
 };
 
-// Runs the IDM (evaluation mode) over every window of `data` (already normalised).
+// Runs the IDM (evaluation mode) over every window of `data` (already normalised). Without
+// `with_observations` the o_t are not copied out (an image policy gathers its frames from `data`
+// per batch instead: the corpus as floats would not fit).
 template <class Lam>
-Annotation<typename Lam::Scalar> annotate(const Lam& lam, const TrajectoryDataset<typename Lam::Scalar>& data, Index batch = 512) {
+Annotation<typename Lam::Scalar> annotate(const Lam& lam, const TrajectoryDataset<typename Lam::Scalar>& data, Index batch = 512,
+                                          bool with_observations = true) {
   using T = typename Lam::Scalar;
   require_observations_fit(lam, data, "annotate: the data set");
   WindowSampler<T> sampler(data, lam.context());
   Annotation<T> out;
   out.windows = sampler.windows();
   const Index n = sampler.size();
-  out.observations.resize(lam.obs_dim(), n);
+  if (with_observations) out.observations.resize(lam.obs_dim(), n);
   out.latents.resize(lam.latent_dim(), n);
   typename Lam::Cache cache;
   Mat<T> w;
@@ -37,7 +40,7 @@ Annotation<typename Lam::Scalar> annotate(const Lam& lam, const TrajectoryDatase
     sampler.gather(ids, w);
     lam.encode(w, cache, Context::eval());
     out.latents.middleCols(s, b) = cache.z;
-    out.observations.middleCols(s, b) = w.middleRows(lam.context() * lam.obs_dim(), lam.obs_dim());
+    if (with_observations) out.observations.middleCols(s, b) = w.middleRows(lam.context() * lam.obs_dim(), lam.obs_dim());
   }
   return out;
 }

@@ -2,6 +2,7 @@
 // SupervisedTrainer<Net, Loss, Optim>: minibatch regression of targets Y (out, n) from inputs
 // X (in, n). Trains the latent policy (stage 2), the BC / VPT / BC-Expert policies, the VPT IDM,
 // the LAPA action head and a post-hoc action decoder. Seeded shuffling, warm-up, clipping.
+// Inputs and targets come from matrices or from a BatchSource that gathers them per batch.
 #include <cstdint>
 #include <numeric>
 #include <string>
@@ -16,6 +17,7 @@
 #include "../optim/clip.hpp"
 #include "../optim/optimizer.hpp"
 #include "../optim/schedule.hpp"
+#include "policy_batches.hpp"
 #include "progress.hpp"
 
 namespace clam {
@@ -50,17 +52,25 @@ class SupervisedTrainer {
   double fit(const Mat<T>& X, const Mat<T>& Y) {
     if (X.cols() != Y.cols() || X.cols() == 0)
       throw ShapeError(cfg_.name + ": " + std::to_string(X.cols()) + " inputs vs " + std::to_string(Y.cols()) + " targets");
-    if (X.rows() != net_->in_features() || Y.rows() != net_->out_features())
-      throw ShapeError(cfg_.name + ": data is " + std::to_string(X.rows()) + " -> " + std::to_string(Y.rows()) + ", network is " +
-                       std::to_string(net_->in_features()) + " -> " + std::to_string(net_->out_features()));
-    const Index n = X.cols(), b = std::min<Index>(cfg_.batch_size, n);
-    std::vector<Index> order(static_cast<std::size_t>(n));
+    return fit(MatrixBatches<T>(X, Y));
+  }
+  // From any BatchSource (policy_batches.hpp): minibatches gathered as they are drawn, e.g.
+  // image frames converted from uint8 per batch; a masked source's mask weights the loss.
+  template <class Source>
+    requires BatchSource<Source, T>
+  double fit(const Source& src) {
+    if (src.size() == 0) throw ShapeError(cfg_.name + ": no training samples");
+    if (src.input_rows() != net_->in_features() || src.target_rows() != net_->out_features())
+      throw ShapeError(cfg_.name + ": data is " + std::to_string(src.input_rows()) + " -> " + std::to_string(src.target_rows()) +
+                       ", network is " + std::to_string(net_->in_features()) + " -> " + std::to_string(net_->out_features()));
+    const Index n = src.size(), b = std::min<Index>(cfg_.batch_size, n);
+    std::vector<Index> order(static_cast<std::size_t>(n)), ids(static_cast<std::size_t>(b));
     std::iota(order.begin(), order.end(), Index(0));
     Rng rng(cfg_.seed), drop_rng(cfg_.seed ^ 0xD1B54A32D192ED03ull);
     std::size_t pos = order.size();
     const LrSchedule sched = cfg_.warmup_steps > 0 ? LrSchedule::linear_warmup(cfg_.warmup_steps) : LrSchedule::constant();
     ProgressLog log(cfg_.name, cfg_.steps, {"loss"}, cfg_.log.every, cfg_.log.csv, cfg_.log.quiet ? nullptr : stderr);
-    Mat<T> xb(X.rows(), b), yb(Y.rows(), b), pred, grad;
+    Mat<T> xb, yb, mask, pred, grad;
     typename Net::Cache cache;
     double avg = 0;
     for (std::int64_t step = 0; step < cfg_.steps; ++step) {
@@ -69,14 +79,21 @@ class SupervisedTrainer {
           for (std::size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[rng.below(i)]);
           pos = 0;
         }
-        const Index k = order[pos++];
-        xb.col(j) = X.col(k);
-        yb.col(j) = Y.col(k);
+        ids[static_cast<std::size_t>(j)] = order[pos++];
       }
+      src.gather(ids, xb, yb, src.masked() ? &mask : nullptr);
       const Context ctx = Context::train(drop_rng);
       net_->zero_grad();
       net_->forward(xb, pred, cache, ctx);
-      const double loss = Loss::template forward_backward<T>(pred, yb, &grad);
+      double loss = 0;
+      if (src.masked()) {
+        if constexpr (requires { Loss::template forward_backward<T>(pred, yb, &grad, T(1), &mask); })
+          loss = Loss::template forward_backward<T>(pred, yb, &grad, T(1), &mask);
+        else
+          throw ConfigError(cfg_.name + ": the loss takes no mask, and this batch source is masked");
+      } else {
+        loss = Loss::template forward_backward<T>(pred, yb, &grad);
+      }
       net_->backward(xb, pred, grad, nullptr, cache, ctx);
       if (cfg_.clip > 0) clip_grad_norm(T(cfg_.clip), net_->params());
       opt_.step(net_->params(), sched.factor(step));

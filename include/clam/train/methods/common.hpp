@@ -25,13 +25,29 @@ namespace clam::detail {
 using F = float;
 using Net = MlpNet<F>;
 
+// Image frames are not normalised here: FrameStore converts them when a batch is gathered
+// (u / 255, then its per-channel normalisation), and the run-time policy does the same inside.
 inline TrajectoryDataset<F> normalized(const TrajectoryDataset<F>& d, const Normalizer<F>& on, const Normalizer<F>* an) {
   TrajectoryDataset<F> out = d;
-  on.normalize(out.observations());
+  if (!out.is_image()) on.normalize(out.observations());
   if (an && out.has_actions()) an->normalize(out.actions());
   return out;
 }
+// State vectors: fitted mean and deviation per feature. Image frames: the FrameStore's
+// per-channel normalisation (C entries; identity when frames are only scaled to [0, 1]), what
+// RuntimePolicy applies to a uint8 frame.
 inline Normalizer<F> fit_obs(const TrajectoryDataset<F>& d) {
+  if (d.is_image()) {
+    const FrameStore& fs = d.frames();
+    const Index C = fs.shape().channels;
+    if (!fs.channel_normalized()) return Normalizer<F>(C);
+    Vec<F> mean(C), stddev(C);
+    for (Index c = 0; c < C; ++c) {
+      mean(c) = F(fs.channel_mean()[static_cast<std::size_t>(c)]);
+      stddev(c) = F(fs.channel_stddev()[static_cast<std::size_t>(c)]);
+    }
+    return Normalizer<F>(std::move(mean), std::move(stddev));
+  }
   Normalizer<F> n;
   n.fit(d.observations());
   return n;
@@ -57,8 +73,9 @@ inline std::string derived_csv(const std::string& base, std::string name) {
 }
 // A policy-sized supervised fit (policy learning rate and weight decay) named `name` in the log,
 // seeded from `stream`.
-inline SupervisedTrainer<Net>::Config supervised_cfg(const MethodConfig& m, std::int64_t steps, const std::string& name, Stream stream) {
-  SupervisedTrainer<Net>::Config c;
+template <class PolicyNet = Net>
+typename SupervisedTrainer<PolicyNet>::Config supervised_cfg(const MethodConfig& m, std::int64_t steps, const std::string& name, Stream stream) {
+  typename SupervisedTrainer<PolicyNet>::Config c;
   c.steps = steps;
   c.batch_size = m.batch_size;
   c.optim = adamw(m.policy_lr, m.policy_weight_decay);
@@ -75,6 +92,17 @@ inline void transitions(const TrajectoryDataset<F>& d, Index context, Mat<F>& wi
   std::iota(ids.begin(), ids.end(), Index(0));
   s.gather(ids, windows, actions);
   if (obs_t) *obs_t = windows.middleRows(context * d.obs_dim(), d.obs_dim());
+}
+
+// Copies the values of every tensor of `src` into the tensor of `dst` named `prefix + name`
+// (same shapes), skipping those whose name starts with `skip` (when not empty).
+template <class T>
+void copy_params_into(ParameterSet<T>& dst, const std::string& prefix, const ParameterSet<T>& src, const std::string& skip = "") {
+  for (const auto& ent : src.entries()) {
+    if (!skip.empty() && ent.name.rfind(skip, 0) == 0) continue;
+    const auto* de = dst.find(prefix + ent.name);
+    std::copy(src.values() + ent.offset, src.values() + ent.offset + ent.size(), dst.values() + de->offset);
+  }
 }
 
 template <class Policy>

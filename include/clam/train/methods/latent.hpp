@@ -9,13 +9,16 @@
 //   lapo              vector-quantised latent, decoder trained afterwards (LAPO-style)
 // One trainer serves them all: the latent (quantizer), joint training and the IDM / FDM family
 // are MethodProperties (lam_variants.hpp turns them into types). Observations are z-scored with
-// D_unlabeled statistics, actions with D_labeled statistics unless bounded (tanh) actions.
+// D_unlabeled statistics, actions with D_labeled statistics unless bounded (tanh) actions. The
+// latent policy is an MLP or, with MethodConfig::policy = act, an ACT-style policy on latent
+// chunks z_t .. z_{t+k-1} (act_policies.hpp).
 #include <memory>
 
 #include "../lam_variants.hpp"
 #include "../latent_annotator.hpp"
 #include "../stage1_trainer.hpp"
 #include "../stage2.hpp"
+#include "act_policies.hpp"
 #include "common.hpp"
 
 namespace clam {
@@ -89,13 +92,28 @@ TrainedPolicy train_latent_as(const MethodInfo& info, const MethodConfig& cfg, c
   report.holdout_actions = score_actions(data.labeled_holdout, d.on, d.an, s.context, decode);
   report.expert_actions = score_actions(data.expert, d.on, d.an, s.context, decode);
   // Stage 2: annotate the expert set, train the latent policy.
-  const auto ann = annotate(lam, d.exp);
-  Network<Net> pol(mlp_policy_config<F>(s, lam.latent_dim()), derive_seed(cfg.seed, Stream::latent_policy));
-  SupervisedTrainer<Net>(pol, supervised_cfg(cfg, cfg.policy_steps, info.name + "/latent-policy", Stream::latent_policy))
-      .fit(ann.observations, chunk_targets(ann.latents, ann.windows, s.chunk));
-  const typename RuntimePolicy<Net, Net>::Spec spec{.obs_dim = s.obs_dim, .act_dim = s.act_dim, .latent_dim = lam.latent_dim(),
-                                                   .chunk = s.chunk, .open_loop_chunk = false, .normalize_actions = !s.tanh_actions};
-  auto t = wrap(std::make_unique<RuntimePolicy<Net, Net>>(spec, d.on, d.an, std::move(pol), Network<Net>(lam.decoder())), report);
+  const bool act = cfg.policy == PolicyKind::act;
+  const auto ann = annotate(lam, d.exp, 512, /*with_observations*/ !act);
+  const std::string name = info.name + "/latent-policy";
+  TrainedPolicy t;
+  if (act) {  // chunks z_t .. z_{t+k-1}, frames gathered per batch
+    ChunkBatches<F> src(lam.latent_dim(), cfg.act_policy.chunk);
+    src.add(d.exp, ann.windows, ann.latents);
+    t = visit_act_policy(d.exp, [&]<class P>() {
+      Network<P> pol = fit_act_policy<P>(cfg, src, act_policy_config<P>(cfg, d.exp, lam.latent_dim()), cfg.policy_steps, name,
+                                         Stream::latent_policy);
+      using RP = RuntimePolicy<P, Net>;
+      return wrap(std::make_unique<RP>(act_spec<RP>(cfg, d.exp, lam.latent_dim()), d.on, d.an, std::move(pol), Network<Net>(lam.decoder())),
+                  report);
+    });
+  } else {
+    Network<Net> pol(mlp_policy_config<F>(s, lam.latent_dim()), derive_seed(cfg.seed, Stream::latent_policy));
+    SupervisedTrainer<Net>(pol, supervised_cfg(cfg, cfg.policy_steps, name, Stream::latent_policy))
+        .fit(ann.observations, chunk_targets(ann.latents, ann.windows, s.chunk));
+    const typename RuntimePolicy<Net, Net>::Spec spec{.obs_dim = s.obs_dim, .act_dim = s.act_dim, .latent_dim = lam.latent_dim(),
+                                                     .chunk = s.chunk, .open_loop_chunk = false, .normalize_actions = !s.tanh_actions};
+    t = wrap(std::make_unique<RuntimePolicy<Net, Net>>(spec, d.on, d.an, std::move(pol), Network<Net>(lam.decoder())), report);
+  }
   auto annot = std::make_shared<LamAnnotator<Variant, Q>>(lam_ptr, sizes, d.on, d.an, !s.tanh_actions);
   t.save_model = [annot, name = info.name](const std::string& path) { annot->save(path, name); };
   return t;

@@ -5,34 +5,27 @@
 //            a BC head on frozen embeddings of D_labeled
 //   lapa     VQ LAM pretraining; a policy pretrained on its latents of all action-free data gets
 //            a fresh action head and is fine-tuned on D_labeled (Ye et al. 2024; the paper: BC
-//            with a better initialisation)
+//            with a better initialisation); with policy = act both phases train the ACT policy on
+//            chunks, and the fresh head is the ACT head's output layer (1.head.*)
 #include <algorithm>
 #include <string>
 
 #include "../dynamo.hpp"
 #include "../lam_variants.hpp"
 #include "../../nn/sequential.hpp"
+#include "act_policies.hpp"
 #include "common.hpp"
 #include "latent.hpp"
 
 namespace clam {
 
-namespace detail {
-// Copies the values of every tensor of `src` into the tensor of `dst` named `prefix + name`
-// (same shapes), skipping those whose name starts with `skip` (when not empty).
-template <class T>
-void copy_params_into(ParameterSet<T>& dst, const std::string& prefix, const ParameterSet<T>& src, const std::string& skip = "") {
-  for (const auto& ent : src.entries()) {
-    if (!skip.empty() && ent.name.rfind(skip, 0) == 0) continue;
-    const auto* de = dst.find(prefix + ent.name);
-    std::copy(src.values() + ent.offset, src.values() + ent.offset + ent.size(), dst.values() + de->offset);
-  }
-}
-}  // namespace detail
-
 inline TrainedPolicy train_dynamo(const MethodInfo& info, const MethodConfig& cfg, const MethodData& data) {
   using namespace detail;
   const MlpSizes& s = cfg.sizes;
+  if (cfg.policy == PolicyKind::act)
+    throw ConfigError(info.name + ": policy = act is not available for DynaMo yet (its BC head reads the frozen MLP encoder's embeddings)");
+  if (data.unlabeled->is_image())
+    throw ConfigError(info.name + ": image data needs an image encoder, which this trainer does not build yet (its encoder is an MLP)");
   const auto on = fit_obs(*data.unlabeled);
   const auto an = fit_actions(*data.labeled, s.tanh_actions);
   const auto unl = normalized(*data.unlabeled, on, nullptr);
@@ -77,6 +70,23 @@ TrainedPolicy train_lapa_as(const MethodInfo& info, const MethodConfig& cfg, con
   // Latent pretraining of a policy o_t -> z_t on the LAM's latents of all action-free data, then
   // its last layer is replaced by an action head and the whole policy is fine-tuned on D_labeled.
   // It never labels the expert set with actions.
+  if (cfg.policy == PolicyKind::act) {  // the same with ACT policies on chunks; the new head is the ACT head's output layer
+    const auto au = annotate(lam, d.unl, 512, false), ae = annotate(lam, d.exp, 512, false);
+    ChunkBatches<F> latents(lam.latent_dim(), cfg.act_policy.chunk);
+    latents.add(d.unl, au.windows, au.latents);
+    latents.add(d.exp, ae.windows, ae.latents);
+    const auto lab_windows = all_windows(d.lab);
+    ChunkBatches<F> actions(s.act_dim, cfg.act_policy.chunk);
+    actions.add(d.lab, lab_windows, window_actions(d.lab, lab_windows));
+    return visit_act_policy(d.lab, [&]<class P>() {
+      const Network<P> latent_pol = fit_act_policy<P>(cfg, latents, act_policy_config<P>(cfg, d.lab, lam.latent_dim()), cfg.policy_steps,
+                                                      info.name + "/latent-pretrain", Stream::lapa_latent_policy);
+      Network<P> pol = fit_act_policy<P>(cfg, actions, act_policy_config<P>(cfg, d.lab, s.act_dim), cfg.policy_steps, info.name + "/finetune",
+                                         Stream::lapa_policy, &latent_pol, "1.head.");
+      using RP = RuntimePolicy<P>;
+      return wrap(std::make_unique<RP>(act_spec<RP>(cfg, d.lab, s.act_dim), d.on, d.an, std::move(pol)), MethodReport{});
+    });
+  }
   MlpSizes s1 = s;
   s1.chunk = 1;
   const auto au = annotate(lam, d.unl), ae = annotate(lam, d.exp);

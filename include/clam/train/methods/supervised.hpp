@@ -5,7 +5,9 @@
 //               the same trainer, chosen by MethodProperties::needs_expert_actions
 //   vpt         a supervised IDM on D_labeled labels D_expert with actions; BC on them
 // Observations are z-scored with statistics of the data each method trains on, actions with
-// those of its labelled data unless bounded (tanh) actions.
+// those of its labelled data unless bounded (tanh) actions. The policy is an MLP o_t -> a_t or,
+// with MethodConfig::policy = act, an ACT-style policy on action chunks (act_policies.hpp).
+#include "act_policies.hpp"
 #include "common.hpp"
 
 namespace clam {
@@ -16,6 +18,10 @@ inline TrainedPolicy train_bc(const MethodInfo& info, const MethodConfig& cfg, c
   const auto on = fit_obs(src);
   const auto an = fit_actions(src, cfg.sizes.tanh_actions);
   const auto d = normalized(src, on, &an);
+  if (cfg.policy == PolicyKind::act) {
+    const auto windows = all_windows(d);
+    return act_bc_policy(cfg, {{&d, windows, window_actions(d, windows)}}, on, an, info.name, {});
+  }
   Mat<F> w, o, a;
   transitions(d, 0, w, &o, &a);
   return bc_policy(cfg, o, a, on, an, info.name, {});
@@ -24,6 +30,8 @@ inline TrainedPolicy train_bc(const MethodInfo& info, const MethodConfig& cfg, c
 inline TrainedPolicy train_vpt(const MethodInfo& info, const MethodConfig& cfg, const MethodData& data) {
   using namespace detail;
   const MlpSizes& s = cfg.sizes;
+  if (data.labeled->is_image())
+    throw ConfigError(info.name + ": image data needs an image IDM, which this trainer does not build yet (its IDM is an MLP over state windows)");
   // Statistics of the data the IDM is trained on (D_labeled); the expert set is normalised with them.
   const auto on = fit_obs(*data.labeled);
   const auto an = fit_actions(*data.labeled, s.tanh_actions);
@@ -42,6 +50,8 @@ inline TrainedPolicy train_vpt(const MethodInfo& info, const MethodConfig& cfg, 
   Mat<F> ew, eo;
   transitions(exp, s.context, ew, &eo, nullptr);
   const Mat<F> pseudo = predict(idm, ew);
+  if (cfg.policy == PolicyKind::act)  // the expert windows, in the order transitions() lists them
+    return act_bc_policy(cfg, {{&exp, all_windows(exp), pseudo}}, on, an, info.name, report);
   return bc_policy(cfg, eo, pseudo, on, an, info.name, report);
 }
 
