@@ -29,7 +29,7 @@ using nlohmann::json;
 namespace {
 
 const char* kDescription = R"(Trains a method on three data sets in the .npy layout of docs/data-format.md and writes, as one unit,
-  OUT/policy.ckpt           the run-time policy (load with clam::RuntimePolicy<...>::load)
+  OUT/policy.ckpt           the run-time policy (load with clam::load_method_policy or RuntimePolicy<...>::load)
   OUT/lam.ckpt              the latent action model (latent MLP methods; used by clam-annotate)
   OUT/report.json           action accuracy (decoded actions and the policy's own actions, R^2 / MSE, on
                             held-out labelled episodes and on the expert set's true actions) and every
@@ -51,8 +51,11 @@ std::optional<RegressionScore> policy_score(ActionPolicy<float>& policy, const T
     policy.reset();
     for (Index t = 0; t + 1 < d.episode_length(e); ++t, ++k) {
       const Index i = d.episode_start(e) + t;
-      policy.act(std::span<const float>(d.observations().col(i).data(), static_cast<std::size_t>(d.obs_dim())),
-                 std::span<float>(pred.col(k).data(), static_cast<std::size_t>(d.act_dim())));
+      const std::span<float> out(pred.col(k).data(), static_cast<std::size_t>(d.act_dim()));
+      if (policy.takes_frames())  // an image policy reads the frame's bytes, as from a camera
+        policy.act(std::span<const std::uint8_t>(d.frames().frame(i), static_cast<std::size_t>(d.obs_dim())), out);
+      else
+        policy.act(std::span<const float>(d.observations().col(i).data(), static_cast<std::size_t>(d.obs_dim())), out);
       truth.col(k) = d.actions().col(i);
     }
   }
@@ -126,10 +129,23 @@ int main(int argc, char** argv) {
   app.add_option("--warmup", cfg.warmup_steps, "linear warm-up steps of the LAM learning rate")->check(tools::in_range<std::int64_t>(0, 100000000));
   app.add_option("--holdout", holdout, "fraction of labelled episodes held out for the report (a seeded draw)")->check(tools::in_range(0.0, 0.9));
   app.add_option("--seed", cfg.seed, "seed (training and the hold-out draw)")->check(tools::in_range<std::uint64_t>(0, std::uint64_t(1) << 62));
+  std::string policy = "mlp";
+  bool frames = false;
+  app.add_option("--policy", policy, "policy family of the method: mlp, or act (ACT-style chunked policy; image data needs it)")
+      ->check(CLI::IsMember({"mlp", "act"}));
+  app.add_option("--chunk", cfg.act_policy.chunk, "act: steps k predicted per policy call")->check(tools::in_range<Index>(1, 256));
+  app.add_option("--act-width", cfg.act_policy.dim, "act: width of the action queries and decoder layers")->check(tools::in_range<Index>(4, 8192));
+  app.add_option("--act-heads", cfg.act_policy.heads, "act: attention heads")->check(tools::in_range<Index>(1, 64));
+  app.add_option("--act-ff", cfg.act_policy.ff_dim, "act: feed-forward width")->check(tools::in_range<Index>(1, 65536));
+  app.add_option("--act-layers", cfg.act_policy.layers, "act: decoder layers")->check(tools::in_range<Index>(1, 64));
+  app.add_option("--act-dropout", cfg.act_policy.dropout, "act: dropout")->check(tools::in_range(0.0, 0.9));
+  app.add_flag("--frames", frames, "read the camera frames (frames.npy) of each data set instead of observations.npy");
   app.add_flag("--tanh-actions", cfg.sizes.tanh_actions, "bounded actions in [-1, 1] (tanh decoder output, no action normalisation)");
   app.add_flag("--quiet", cfg.log.quiet, "no progress lines");
 
   return tool.run(argc, argv, [&] {
+    cfg.policy = parse_policy_kind(policy);
+    const ObservationSource source = frames ? ObservationSource::frames : ObservationSource::observations;
     cfg.sizes.idm_hidden = cfg.sizes.fdm_hidden = std::vector<Index>(static_cast<std::size_t>(depth), hidden);
     cfg.sizes.decoder_hidden = std::vector<Index>(3, hidden);
     cfg.sizes.policy_hidden = std::vector<Index>(2, hidden);
@@ -137,12 +153,14 @@ int main(int argc, char** argv) {
     cli::RunOutput out(out_dir, "clam-train", {"policy.ckpt", "lam.ckpt", "report.json", "loss*.csv", "loss*.png"});
 
     // Every input is validated before anything is created under --out.
-    const auto unl = TrajectoryDataset<float>::load(unl_dir, ActionsOnLoad::ignore);
-    const auto lab_all = TrajectoryDataset<float>::load(lab_dir, ActionsOnLoad::required);
-    const auto expert = TrajectoryDataset<float>::load(exp_dir, ActionsOnLoad::optional);
+    const auto unl = TrajectoryDataset<float>::load(unl_dir, ActionsOnLoad::ignore, source);
+    const auto lab_all = TrajectoryDataset<float>::load(lab_dir, ActionsOnLoad::required, source);
+    const auto expert = TrajectoryDataset<float>::load(exp_dir, ActionsOnLoad::optional, source);
     if (unl.obs_dim() != lab_all.obs_dim() || expert.obs_dim() != lab_all.obs_dim())
       throw DataError("observation sizes differ: unlabeled " + std::to_string(unl.obs_dim()) + ", labeled " +
                       std::to_string(lab_all.obs_dim()) + ", expert " + std::to_string(expert.obs_dim()));
+    require_same_observations(unl, unl_dir, lab_all, lab_dir);  // also the kind and the frame shape
+    require_same_observations(expert, exp_dir, lab_all, lab_dir);
     if (expert.has_actions() && expert.act_dim() != lab_all.act_dim())
       throw DataError("expert actions have " + std::to_string(expert.act_dim()) + " dimensions, labelled " + std::to_string(lab_all.act_dim()));
     // Hold out a seeded draw of labelled episodes for the report (at least one stays for training).
@@ -174,6 +192,8 @@ int main(int argc, char** argv) {
     };
     json report = {
         {"method", cfg.method},
+        {"policy", policy_kind_name(cfg.policy)},
+        {"observations", lab_all.describe_observations()},
         // Decoded actions (latent methods: decoder(IDM(window)); vpt: its IDM) against the true actions.
         {"heldout_labeled", score_json(trained.report.holdout_actions)},
         {"expert", score_json(trained.report.expert_actions)},
@@ -222,6 +242,13 @@ int main(int argc, char** argv) {
         {"seed", cfg.seed},
         {"holdout_fraction", holdout},
     };
+    if (cfg.policy == PolicyKind::act) {
+      const ActPolicySizes& a = cfg.act_policy;
+      report["sizes"]["act_policy"] = {{"chunk", a.chunk},     {"dim", a.dim},       {"heads", a.heads},
+                                       {"ff_dim", a.ff_dim},   {"layers", a.layers}, {"dropout", a.dropout},
+                                       {"encoder_channels", a.encoder_channels}, {"encoder_blocks", a.encoder_blocks},
+                                       {"state_tokens", a.state_tokens}};
+    }
     if (cfg.method == "clam-transformer") {
       const TransformerSizes& t = cfg.transformer;
       report["sizes"]["transformer"] = {{"dim", t.dim},
