@@ -63,13 +63,16 @@ class Stage1Trainer {
     double warmup_start = 1e-3;
     double clip = 1.0;
     std::uint64_t seed = 0;
+    // Image data: random-shift augmentation of every training batch, one shift per window
+    // (data/random_shift.hpp; pad 0 = off). Held-out scoring and annotation are never shifted.
+    RandomShift shift{};
     LogOptions log{};
   };
 
   // `unlabeled` and `labeled` must outlive the trainer (the samplers keep references).
   Stage1Trainer(Lam& lam, const TrajectoryDataset<T>& unlabeled, const TrajectoryDataset<T>& labeled, Config cfg)
-      : lam_(&lam), cfg_(std::move(cfg)), unl_(unlabeled, lam.context(), cfg_.seed * 2 + 1),
-        lab_(labeled, lam.context(), cfg_.seed * 2 + 2), idm_opt_(cfg_.lam_optim), fdm_opt_(cfg_.lam_optim),
+      : lam_(&lam), cfg_(std::move(cfg)), unl_(unlabeled, lam.context(), cfg_.seed * 2 + 1, cfg_.shift),
+        lab_(labeled, lam.context(), cfg_.seed * 2 + 2, cfg_.shift), idm_opt_(cfg_.lam_optim), fdm_opt_(cfg_.lam_optim),
         quant_opt_(cfg_.lam_optim), dec_opt_(cfg_.decoder_optim), rng_(cfg_.seed ^ 0x5851F42D4C957F2Dull) {
     require(cfg_.steps >= 0, "Stage1Trainer: steps must be >= 0");
     require(cfg_.batch_size > 0 && cfg_.decoder_batch_size > 0, "Stage1Trainer: batch sizes must be positive");
