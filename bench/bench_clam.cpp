@@ -34,6 +34,7 @@
 #include <clam/control/runtime_policy.hpp>
 #include <clam/data/trajectory_dataset.hpp>
 #include <clam/models/mlp_variant.hpp>
+#include <clam/models/st_vivit_variant.hpp>
 #include <clam/nn/conv2d.hpp>
 #include <clam/nn/space_time_block.hpp>
 #include <clam/train/stage1_trainer.hpp>
@@ -337,6 +338,47 @@ struct MlpClamCase {
   }
 };
 
+// ST-ViViT-CLAM stage-1 training, Stage1Trainer::train_step() on 64x64x3 frames (uint8 in the
+// data sets, converted when each batch is gathered), context 1 (windows of 3 frames), 4-D tanh
+// actions, beta = kImageDecoderLossWeight. One sample = a pair of steps (plain, then with the
+// joint decoder update), as mlp_clam_train_step; the figure is the pair / 2.
+template <bool Paper>
+struct VivitClamCase {
+  static constexpr int div = 2;
+  static constexpr Index kAct = 4, kBatch = Paper ? 16 : 32;
+  using Lam = StVivitLatentActionModel<F>;
+  static StVivitSizes sizes() {
+    StVivitSizes s = Paper ? StVivitSizes::paper({64, 64, 3}, kAct) : StVivitSizes::small({64, 64, 3}, kAct);
+    s.shared.tanh_actions = true;
+    return s;
+  }
+  Lam lam{st_vivit_clam_config<F>(sizes()), 1};
+  TrajectoryDataset<F> unl{{64, 64, 3}, 0}, lab{{64, 64, 3}, kAct};
+  std::unique_ptr<Stage1Trainer<Lam>> tr;
+  VivitClamCase() {
+    Rng r(12);  // 8 episodes x 50 frames of random pixels per set, actions in [-1, 1]
+    for (int e = 0; e < 8; ++e) {
+      FrameMat f(64 * 64 * 3, 50);
+      Mat<F> a(kAct, 50);
+      for (Index i = 0; i < f.size(); ++i) f.data()[i] = static_cast<std::uint8_t>(r.below(256));
+      unl.add_episode_frames(f);
+      for (Index i = 0; i < f.size(); ++i) f.data()[i] = static_cast<std::uint8_t>(r.below(256));
+      fill_uniform(a, r, -1, 1);
+      lab.add_episode_frames(f, &a);
+    }
+    typename Stage1Trainer<Lam>::Config tc;
+    tc.batch_size = tc.decoder_batch_size = kBatch;
+    tc.decoder_every = 2;
+    tc.beta = kImageDecoderLossWeight;
+    tc.log.quiet = true;
+    tr = std::make_unique<Stage1Trainer<Lam>>(lam, unl, lab, tc);
+  }
+  void operator()() {
+    tr->train_step();
+    tr->train_step();
+  }
+};
+
 struct LatentPolicyCase {
   static constexpr int div = 1;
   using P = MlpNet<F>;
@@ -446,6 +488,8 @@ int main(int argc, char** argv) {
   reg<SpaceTimeBlockCase<256, 2048>>("st_block_fwd_bwd_paper");
   reg<EncoderLayerCase>("encoder_layer_train_step");
   reg<MlpClamCase>("mlp_clam_train_step");
+  reg<VivitClamCase<false>>("vivit_clam_train_step_small");
+  reg<VivitClamCase<true>>("vivit_clam_train_step_paper");
   reg<LatentPolicyCase>("latent_policy_train_step");
   reg<ActCase<true>>("act_paper");
   reg<ActCase<false>>("act_controller");

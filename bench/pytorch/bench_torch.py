@@ -32,6 +32,7 @@ import ctypes
 import gc
 import os
 import platform
+import re
 import statistics
 import sys
 import time
@@ -281,6 +282,136 @@ def case_st_block_fwd_bwd(d, ff):
     return case_fwd_bwd(m, torch.randn(16, 3, 17, d))
 
 
+# ---- ST-ViViT-CLAM (clam's models/st_vivit_*.hpp; bench/CASES.md, "vivit_clam_train_step_*")
+def patchify(x, P):
+    """(N, H, W, C) -> (N, (H/P)*(W/P), P*P*C): raster order of patches, (row, col, channel) inside."""
+    N, H, W, C = x.shape
+    return x.reshape(N, H // P, P, W // P, P, C).permute(0, 1, 3, 2, 4, 5).reshape(N, (H // P) * (W // P), P * P * C)
+
+
+def unpatchify(p, H, W, C, P):
+    N = p.shape[0]
+    return p.reshape(N, H // P, W // P, P, P, C).permute(0, 1, 3, 2, 4, 5).reshape(N, H, W, C)
+
+
+class SpaceTimeDecoderBlock(nn.Module):
+    """Spatial attention, causal temporal attention, cross-attention to a memory, feed-forward;
+    each with skip, dropout and post-norm LayerNorm (clam's SpaceTimeDecoderBlock). x (B, T, S, D)."""
+
+    def __init__(self, d, heads, ff, dropout=0.0):
+        super().__init__()
+        self.spatial_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.temporal_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.cross_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.norm1, self.norm2, self.norm3, self.norm4 = (nn.LayerNorm(d) for _ in range(4))
+        self.linear1, self.linear2 = nn.Linear(d, ff), nn.Linear(ff, d)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x, mem):  # mem (B, M, D)
+        B, T, S, D = x.shape
+        h = x.reshape(B * T, S, D)
+        h = self.norm1(h + self.drop(self.spatial_attn(h, h, h, need_weights=False)[0]))
+        h = h.reshape(B, T, S, D).transpose(1, 2).reshape(B * S, T, D)
+        causal = torch.triu(torch.ones(T, T, dtype=torch.bool), 1)  # True = excluded (score -inf)
+        h = self.norm2(h + self.drop(self.temporal_attn(h, h, h, attn_mask=causal, need_weights=False)[0]))
+        h = h.reshape(B, S, T, D).transpose(1, 2).reshape(B, T * S, D)
+        h = self.norm3(h + self.drop(self.cross_attn(h, mem, mem, need_weights=False)[0]))
+        h = self.norm4(h + self.drop(self.linear2(self.drop(F.gelu(self.linear1(h))))))
+        return h.reshape(B, T, S, D)
+
+
+class VivitIdm(nn.Module):
+    """Window (B, T, H, W, C) -> patch tokens + a CLS token per frame + learned positions ->
+    space-time blocks -> Linear(CLS of the last frame) -> z."""
+
+    def __init__(self, d, heads, ff, layers, frames, latent, dropout, P=16, H=64, C=3):
+        super().__init__()
+        self.P, self.np = P, (H // P) ** 2
+        self.proj = nn.Linear(P * P * C, d)
+        self.cls_token = nn.Parameter(torch.randn(d) * 0.02)
+        self.pos_embedding = nn.Parameter(torch.randn(frames, self.np + 1, d) * 0.02)
+        self.blocks = nn.ModuleList(SpaceTimeBlock(d, heads, ff, dropout) for _ in range(layers))
+        self.head = nn.Linear(d, latent)
+
+    def forward(self, w):
+        B, T, H, W, C = w.shape
+        t = self.proj(patchify(w.reshape(B * T, H, W, C), self.P)).reshape(B, T, self.np, -1)
+        t = torch.cat([t, self.cls_token.expand(B, T, 1, -1)], 2) + self.pos_embedding
+        for b in self.blocks:
+            t = b(t)
+        return self.head(t[:, -1, -1])
+
+
+class VivitFdm(nn.Module):
+    """Context frames (B, Tc, H, W, C) and z -> patch tokens + learned positions -> decoder
+    blocks cross-attending to Linear(z) -> the last frame's tokens -> patch un-embedding -> o_{t+1}."""
+
+    def __init__(self, d, heads, ff, layers, frames, latent, dropout, P=16, H=64, C=3):
+        super().__init__()
+        self.P, self.np, self.shape = P, (H // P) ** 2, (H, H, C)
+        self.proj = nn.Linear(P * P * C, d)
+        self.pos_embedding = nn.Parameter(torch.randn(frames, self.np, d) * 0.02)
+        self.latent_embed = nn.Linear(latent, d)
+        self.blocks = nn.ModuleList(SpaceTimeDecoderBlock(d, heads, ff, dropout) for _ in range(layers))
+        self.head = nn.Linear(d, P * P * C)
+
+    def forward(self, ctx, z):
+        B, T, H, W, C = ctx.shape
+        t = self.proj(patchify(ctx.reshape(B * T, H, W, C), self.P)).reshape(B, T, self.np, -1) + self.pos_embedding
+        mem = self.latent_embed(z).unsqueeze(1)
+        for b in self.blocks:
+            t = b(t, mem)
+        return unpatchify(self.head(t[:, -1]), H, W, C, self.P)
+
+
+def case_vivit_clam_train_step(paper):
+    """A pair of stage-1 steps as case_mlp_clam_train_step, on uint8 64x64x3 windows of 3 frames
+    converted to [0, 1] floats every step; decoder loss weight 0.01 (images)."""
+    if paper:
+        d, heads, ff, layers, latent, dropout, emb, hid, B = 256, 4, 2048, 3, 16, 0.1, 512, [1024, 1024, 1024], 16
+    else:
+        d, heads, ff, layers, latent, dropout, emb, hid, B = 64, 4, 128, 2, 8, 0.0, 128, [128, 128], 32
+    A = 4
+    idm = VivitIdm(d, heads, ff, layers, 3, latent, dropout)
+    fdm = VivitFdm(d, heads, ff, layers, 2, latent, dropout)
+    dec = mlp([latent, emb] + hid + [A], out_act=nn.Tanh)  # clam's Mlp: LeakyReLU after every hidden layer
+    idm.train()
+    fdm.train()
+    lam_params = list(idm.parameters()) + list(fdm.parameters())
+    dec_params = list(dec.parameters())
+    lam_opt = torch.optim.AdamW(lam_params, lr=3e-4, weight_decay=1e-3)
+    dec_opt = torch.optim.AdamW(dec_params, lr=1e-3, weight_decay=0.01)
+    win_u = torch.randint(0, 256, (B, 3, 64, 64, 3), dtype=torch.uint8)
+    win_l = torch.randint(0, 256, (B, 3, 64, 64, 3), dtype=torch.uint8)
+    a_l = torch.rand(B, A) * 2 - 1
+
+    def recon_step():
+        w = win_u.to(DT) / 255
+        lam_opt.zero_grad(set_to_none=True)
+        z = idm(w)
+        loss = F.mse_loss(fdm(w[:, :2], z), w[:, 2])
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(lam_params, 1.0)
+        lam_opt.step()
+
+    def decoder_step():
+        w = win_l.to(DT) / 255
+        lam_opt.zero_grad(set_to_none=True)
+        dec_opt.zero_grad(set_to_none=True)
+        loss = 0.01 * F.mse_loss(dec(idm(w)), a_l)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(dec_params, 1.0)
+        torch.nn.utils.clip_grad_norm_(lam_params, 1.0)  # FDM grads are None -> ignored
+        dec_opt.step()
+        lam_opt.step()
+
+    def pair():
+        recon_step()
+        recon_step()
+        decoder_step()
+    return pair
+
+
 def case_encoder_layer_train_step():
     m = nn.TransformerEncoderLayer(256, 4, 2048, dropout=0.1, activation="gelu",
                                    batch_first=True, norm_first=False)
@@ -381,10 +512,16 @@ CASES = {
     "st_block_fwd_bwd_paper": (lambda: case_st_block_fwd_bwd(256, 2048), 1),
     "encoder_layer_train_step": (case_encoder_layer_train_step, 1),
     "mlp_clam_train_step": (case_mlp_clam_train_step, 2),
+    "vivit_clam_train_step_small": (lambda: case_vivit_clam_train_step(False), 2),
+    "vivit_clam_train_step_paper": (lambda: case_vivit_clam_train_step(True), 2),
     "latent_policy_train_step": (case_latent_policy_train_step, 1),
     "act_paper": (lambda: case_act(True), 1),
     "act_controller": (lambda: case_act(False), 1),
 }
+
+
+# Slow cases (a sample takes seconds) get fewer samples than the default 20.
+FEW_SAMPLES = {"vivit_clam_train_step_small": 10, "vivit_clam_train_step_paper": 5}
 
 
 def main():
@@ -393,6 +530,7 @@ def main():
                     help="thread counts to run (torch + OpenBLAS), e.g. --threads 1 2")
     ap.add_argument("--out", default=None, help="CSV output file (case,threads,median_us,p99_us)")
     ap.add_argument("--cases", nargs="+", default=None, help="subset of case names")
+    ap.add_argument("--filter", default=None, help="only the cases whose name matches this regular expression")
     ap.add_argument("--min-time", type=float, default=2.0, help="seconds of timed calls per case")
     ap.add_argument("--act-min-time", type=float, default=3.0, help="seconds of timed calls per act case")
     ap.add_argument("--default-malloc", action="store_true",
@@ -402,6 +540,8 @@ def main():
     args = ap.parse_args()
 
     names = args.cases or list(CASES)
+    if args.filter:
+        names = [n for n in names if re.search(args.filter, n)]
     for n in names:
         if n not in CASES:
             sys.exit(f"unknown case {n}; known: {', '.join(CASES)}")
@@ -428,7 +568,7 @@ def main():
             fn = factory()
             is_act = n.startswith("act_")
             s = measure(fn, args.act_min_time if is_act else args.min_time, args.warmup,
-                        min_samples=20, max_samples=200000 if is_act else 100000, div=div)
+                        min_samples=FEW_SAMPLES.get(n, 20), max_samples=200000 if is_act else 100000, div=div)
             med, q99 = statistics.median(s), p99(s)
             rows.append((n, th, med, q99))
             print(f"  {n:28s} median {med:10.1f} us   p99 {q99:10.1f} us   (n={len(s)})", flush=True)
