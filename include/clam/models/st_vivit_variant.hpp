@@ -54,7 +54,9 @@ struct StVivitSizes {
     return s;
   }
   // Trains on 2 CPU cores: dim 64, 4 heads, feed-forward 128, 2 + 2 blocks, no dropout, latent 8,
-  // 128-wide action decoder and policy; patch 16 (16 patches at 64x64, 4 at 32x32).
+  // 128-wide action decoder and policy; patch 16 (16 patches at 64x64, 4 at 32x32). Measured: a
+  // stage-1 step at batch 32 on 64x64x3 frames takes ~48 ms of CPU on one core (OpenBLAS build;
+  // plain Eigen ~65 ms; docs/performance.md).
   static StVivitSizes small(FrameShape f, Index act_dim) {
     StVivitSizes s = paper(f, act_dim);
     s.dim = 64;
