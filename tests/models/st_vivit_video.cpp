@@ -9,7 +9,7 @@
 // margin).
 // Under AddressSanitizer (about 13x slower here) the same test runs on 16x16 frames (4 patches of
 // 8x8, a 5-pixel square) with batch 16: a quarter of the tokens x samples. The assertion is the
-// same; in Release that configuration reaches R^2 0.98 in 8 s of CPU time.
+// same; it reaches R^2 0.98 (Release: 8 s of CPU time; ASan: about 100 s).
 // CLAM_VIVIT_VIDEO_STEPS / CLAM_VIVIT_VIDEO_BATCH / CLAM_VIVIT_VIDEO_BETA_X100 override the step
 // count, batch size and 100 * beta, CLAM_VIVIT_VIDEO_LOG=1 prints progress (for tuning; the
 // assertion stays).
