@@ -26,13 +26,13 @@ void write_policy_corpus() {
   {  // a latent policy with a decoder, a 2-step open-loop chunk and action bounds
     clam::Network<Net> pol(clam::mlp_config<float>(5, {8}, 3 * 2, 0.2), 1);
     clam::Network<Net> dec(clam::mlp_config<float>(3, {8}, 2, 0.2, clam::OutputActivation::tanh), 2);
-    LatentPolicy p({5, 2, 3, 2, true, true}, fitted(5, 3), fitted(2, 4), std::move(pol), std::move(dec));
+    LatentPolicy p({.obs_dim = 5, .act_dim = 2, .latent_dim = 3, .chunk = 2, .open_loop_chunk = true, .normalize_actions = true}, fitted(5, 3), fitted(2, 4), std::move(pol), std::move(dec));
     p.set_action_bounds(clam::Vec<float>::Constant(2, -1.5f), clam::Vec<float>::Constant(2, 1.5f));
     p.save(dir + "/policy_latent.ckpt");
   }
   {  // a direct policy without action normalisation
     clam::Network<Net> pol(clam::mlp_config<float>(4, {6, 6}, 2, 0.01), 5);
-    DirectPolicy p({4, 2, 2, 1, false, false}, fitted(4, 6), Normalizer<float>(), std::move(pol));
+    DirectPolicy p({.obs_dim = 4, .act_dim = 2, .latent_dim = 2, .chunk = 1, .open_loop_chunk = false, .normalize_actions = false}, fitted(4, 6), Normalizer<float>(), std::move(pol));
     p.save(dir + "/policy_direct.ckpt");
   }
 }

@@ -127,9 +127,17 @@ class TrajectoryDataset {
     if (first < 0 || count < 0 || first + count > num_episodes())
       throw ShapeError("TrajectoryDataset::episodes: range [" + std::to_string(first) + ", " + std::to_string(first + count) +
                        ") outside " + std::to_string(num_episodes()) + " episodes");
+    std::vector<Index> which(static_cast<std::size_t>(count));
+    for (Index k = 0; k < count; ++k) which[static_cast<std::size_t>(k)] = first + k;
+    return select(which);
+  }
+  // The given episodes, in the given order, as a new data set (for seeded splits).
+  TrajectoryDataset select(const std::vector<Index>& which) const {
     TrajectoryDataset d(obs_shape_, act_dim_);
     if (is_image()) d.frames_ = frames_without_bytes();  // keeps the channel normalisation
-    for (Index e = first; e < first + count; ++e) {
+    for (Index e : which) {
+      if (e < 0 || e >= num_episodes())
+        throw ShapeError("TrajectoryDataset::select: episode " + std::to_string(e) + " outside " + std::to_string(num_episodes()) + " episodes");
       const Index s = episode_start(e), t = episode_length(e);
       const Mat<T> a = has_actions() ? Mat<T>(act_.middleCols(s, t)) : Mat<T>();
       const Mat<T>* ap = has_actions() ? &a : nullptr;
