@@ -1,1 +1,2 @@
 clam_add_test(test_train_methods methods.cpp)
+clam_add_test(test_train_vivit_methods vivit_methods.cpp)

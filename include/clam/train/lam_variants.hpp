@@ -10,6 +10,7 @@
 #include <utility>
 
 #include "../models/mlp_variant.hpp"
+#include "../models/st_vivit_variant.hpp"
 #include "../models/transformer_variant.hpp"
 #include "../quant/continuous.hpp"
 #include "../quant/vector_quantizer.hpp"
@@ -53,8 +54,27 @@ struct LamVariant<Backbone::transformer> {
   }
 };
 
+// ST-ViViT IDM and FDM over image frames (models/st_vivit_variant.hpp): MethodConfig::vivit with
+// the frame shape train_method takes from the data and the shared sizes from MethodConfig::sizes.
+template <>
+struct LamVariant<Backbone::st_vivit> {
+  static constexpr const char* name = "st_vivit";
+  using Sizes = StVivitSizes;
+  template <template <class> class Q>
+  using Lam = StVivitLatentActionModel<float, Q>;
+  static Sizes sizes(const MethodConfig& cfg) {
+    StVivitSizes v = cfg.vivit;
+    v.shared = cfg.sizes;
+    return v;
+  }
+  template <template <class> class Q>
+  static typename Lam<Q>::Config lam_config(const Sizes& s, const typename Q<float>::Config& qc) {
+    return st_vivit_lam_config<float, Q>(s, qc);
+  }
+};
+
 // Every Backbone with a LamVariant, in the order the loaders try their names.
-inline constexpr Backbone kBackbones[] = {Backbone::mlp, Backbone::transformer};
+inline constexpr Backbone kBackbones[] = {Backbone::mlp, Backbone::transformer, Backbone::st_vivit};
 
 // f.template operator()<LamVariant<b>>() for a backbone known at run time.
 template <std::size_t I = 0, class F>

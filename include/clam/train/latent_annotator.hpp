@@ -16,6 +16,7 @@
 #include "../data/trajectory_dataset.hpp"
 #include "../io/checkpoint.hpp"
 #include "../io/model_config_io.hpp"
+#include "../io/st_vivit_config_io.hpp"
 #include "../quant/fsq.hpp"
 #include "lam_variants.hpp"
 #include "methods/common.hpp"
@@ -30,7 +31,7 @@ class LatentAnnotator {
   virtual Index obs_dim() const = 0;
   virtual Index latent_dim() const = 0;
   virtual Index act_dim() const = 0;
-  virtual std::string variant() const = 0;    // LamVariant::name: mlp, transformer
+  virtual std::string variant() const = 0;    // LamVariant::name: mlp, transformer, st_vivit
   virtual std::string quantizer() const = 0;  // continuous, vq, fsq
   // For every transition of `raw` (window order): latents (latent, n) and decoded actions (act, n).
   virtual void annotate(const TrajectoryDataset<float>& raw, Mat<float>& latents, Mat<float>& actions) const = 0;

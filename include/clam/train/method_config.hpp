@@ -11,6 +11,7 @@
 #include "../control/action_policy.hpp"
 #include "../data/trajectory_dataset.hpp"
 #include "../models/mlp_variant.hpp"
+#include "../models/st_vivit_variant.hpp"
 #include "../models/transformer_variant.hpp"
 #include "metrics.hpp"
 #include "progress.hpp"
@@ -24,6 +25,11 @@ struct MethodConfig {
   // (paper defaults). Their shared sizes (obs / act / context / latent, action decoder and latent
   // policy) come from `sizes`: transformer.shared is not read.
   TransformerSizes transformer;
+  // ST-ViViT variants (clam-vivit, lapo-vivit; image data): patch, model dim, heads, feed-forward,
+  // blocks, dropout (paper defaults). The frame's height, width and channels are taken from the
+  // data, the shared sizes from `sizes`: vivit.shared and the frame fields are not read. Images
+  // take beta = kImageDecoderLossWeight (0.01) in the reference: set `beta` for them.
+  StVivitSizes vivit;
   std::int64_t lam_steps = 5000;       // stage 1 (N_C); also DynaMo pretraining
   std::int64_t idm_steps = 3000;       // VPT's supervised IDM
   std::int64_t policy_steps = 3000;    // stage 2 latent policy, every BC policy, LAPA's two policy phases
@@ -73,7 +79,7 @@ enum class LatentKind {
 };
 // The IDM / FDM family of a latent action model; train/lam_variants.hpp maps each to its types
 // and sizes. The action decoder and the latent policy are the MLP variant's in every family.
-enum class Backbone { mlp, transformer };
+enum class Backbone { mlp, transformer, st_vivit };
 
 struct MethodProperties {
   LatentKind latent = LatentKind::none;

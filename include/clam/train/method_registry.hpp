@@ -41,6 +41,10 @@ inline const std::vector<MethodInfo>& method_list() {
        with(lam, LatentKind::continuous, true, Backbone::transformer), train_latent},
       {"clam-mlp-nojt", "continuous latent actions, decoder trained afterwards", with(lam, LatentKind::continuous, false), train_latent},
       {"vq-jt", "VQ latent actions + joint action-decoder training", with(lam, LatentKind::vector_quantized, true), train_latent},
+      {"clam-vivit", "CLAM on image frames: ST-ViViT IDM and FDM, continuous latent + joint training; MLP decoder and policy",
+       with(lam, LatentKind::continuous, true, Backbone::st_vivit), train_latent},
+      {"lapo-vivit", "LAPO-style on image frames: ST-ViViT IDM and FDM, VQ latent, decoder trained afterwards",
+       with(lam, LatentKind::vector_quantized, false, Backbone::st_vivit), train_latent},
       {"bc-expert", "privileged BC on the expert set with its true actions", {.needs_expert = true, .needs_expert_actions = true},
        train_bc},
   };
@@ -76,6 +80,13 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
   MethodConfig c = cfg;
   c.sizes.obs_dim = any->obs_dim();
   c.sizes.act_dim = data.labeled && data.labeled->has_actions() ? data.labeled->act_dim() : any->act_dim();
+  if (info.props.uses_lam() && info.props.backbone == Backbone::st_vivit && !any->is_image())
+    throw DataError(info.name + ": the ST-ViViT backbone needs image frames (the data holds " + any->describe_observations() + ")");
+  if (any->is_image()) {  // the ST-ViViT variants' frame comes from the data, like obs_dim
+    c.vivit.height = any->frame_shape().height;
+    c.vivit.width = any->frame_shape().width;
+    c.vivit.channels = any->frame_shape().channels;
+  }
   detail::require_data(info, data);
   TrainedPolicy t = info.train(info, c, data);
   t.report.method = info.name;

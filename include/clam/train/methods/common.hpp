@@ -25,13 +25,16 @@ namespace clam::detail {
 using F = float;
 using Net = MlpNet<F>;
 
+// State vectors are z-scored with `on`; image frames stay the store's uint8 bytes, scaled to
+// [0, 1] when a batch is gathered (FrameStore), so their `on` is the identity (fit_obs).
 inline TrajectoryDataset<F> normalized(const TrajectoryDataset<F>& d, const Normalizer<F>& on, const Normalizer<F>* an) {
   TrajectoryDataset<F> out = d;
-  on.normalize(out.observations());
+  if (!out.is_image()) on.normalize(out.observations());
   if (an && out.has_actions()) an->normalize(out.actions());
   return out;
 }
 inline Normalizer<F> fit_obs(const TrajectoryDataset<F>& d) {
+  if (d.is_image()) return Normalizer<F>(d.obs_dim());
   Normalizer<F> n;
   n.fit(d.observations());
   return n;

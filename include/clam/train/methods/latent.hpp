@@ -7,9 +7,13 @@
 //   clam-mlp-nojt     continuous latent, decoder trained afterwards on the frozen IDM (ablation)
 //   vq-jt             vector-quantised latent + joint training (ablation)
 //   lapo              vector-quantised latent, decoder trained afterwards (LAPO-style)
+//   clam-vivit        clam-mlp's recipe with ST-ViViT IDM and FDM over image frames
+//   lapo-vivit        lapo's recipe with ST-ViViT IDM and FDM over image frames
 // One trainer serves them all: the latent (quantizer), joint training and the IDM / FDM family
 // are MethodProperties (lam_variants.hpp turns them into types). Observations are z-scored with
-// D_unlabeled statistics, actions with D_labeled statistics unless bounded (tanh) actions.
+// D_unlabeled statistics (image frames are scaled to [0, 1] instead), actions with D_labeled
+// statistics unless bounded (tanh) actions. With images the latent policy is the MLP over the
+// flattened frame o_t (an image policy is the ACT-style one's work).
 #include <memory>
 
 #include "../lam_variants.hpp"

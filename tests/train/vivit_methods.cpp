@@ -1,0 +1,110 @@
+// The image methods of the registry (clam-vivit: continuous latent + joint training on the
+// ST-ViViT backbone; lapo-vivit: VQ latent, decoder trained afterwards) train end to end on a
+// tiny synthetic video, and clam-annotate's loader rebuilds the saved ST-ViViT model from
+// lam.ckpt alone (ConfigIO, io/st_vivit_config_io.hpp): same latents and actions, the stored
+// configuration field by field, a broken stored value refused by name. An image method given
+// states, and a state method given frames, are named errors.
+#include <clam/data/linear_system.hpp>
+#include <clam/train/methods.hpp>
+#include <doctest/doctest.h>
+
+#include <filesystem>
+#include <numeric>
+
+#include "support/moving_square_video.hpp"
+
+using namespace clam;
+
+namespace {
+struct Video {
+  test::MovingSquareVideo v{.size = 16, .square = 5, .speed = 2, .distractor = 0, .length = 12};
+  Rng rng{5};
+  TrajectoryDataset<float> unl = v.make(12, rng).without_actions(), lab = v.make(6, rng), held = v.make(3, rng), expert = v.make(4, rng);
+  MethodData view() const { return {&unl, &lab, &expert, &held}; }
+};
+MethodConfig tiny(const std::string& m) {
+  MethodConfig c;
+  c.method = m;
+  c.sizes.latent_dim = 4;
+  c.sizes.decoder_embedding = c.sizes.policy_embedding = 16;
+  c.sizes.decoder_hidden = {16};
+  c.sizes.policy_hidden = {16};
+  c.vivit.patch = 8;
+  c.vivit.dim = 16;
+  c.vivit.heads = 2;
+  c.vivit.ff_dim = 32;
+  c.vivit.encoder_layers = c.vivit.decoder_layers = 1;
+  c.vivit.dropout = 0.0;
+  c.beta = kImageDecoderLossWeight;
+  c.lam_steps = 6;
+  c.idm_steps = c.policy_steps = 4;
+  c.batch_size = 8;
+  c.log.quiet = true;
+  return c;
+}
+}  // namespace
+
+TEST_CASE("clam-vivit and lapo-vivit: ST-ViViT backbone in the registry, lam.ckpt round trip") {
+  CHECK(method_info("clam-vivit").props.backbone == Backbone::st_vivit);
+  CHECK(method_info("clam-vivit").props.joint);
+  CHECK_FALSE(method_info("clam-vivit").props.quantised());
+  CHECK(method_info("lapo-vivit").props.backbone == Backbone::st_vivit);
+  CHECK(method_info("lapo-vivit").props.quantised());
+  CHECK_FALSE(method_info("lapo-vivit").props.joint);
+  const Video d;
+  for (const char* m : {"clam-vivit", "lapo-vivit"}) {
+    INFO(m);
+    auto t = train_method(tiny(m), d.view());
+    REQUIRE(t.save_model);
+    REQUIRE(t.report.expert_actions);
+    const std::string path = (std::filesystem::temp_directory_path() / (std::string("clam_vivit_") + m + ".ckpt")).string();
+    t.save_model(path);
+    const auto annot = load_latent_annotator(path);
+    CHECK(annot->variant() == "st_vivit");
+    CHECK(annot->quantizer() == (std::string(m) == "lapo-vivit" ? "vq" : "continuous"));
+    CHECK(annot->obs_dim() == 16 * 16 * 3);
+    Mat<float> z, a;
+    annot->annotate(d.expert, z, a);
+    CHECK(z.cols() == d.expert.num_transitions());
+    // The reloaded IDM + decoder score the expert set as the trained model did.
+    WindowSampler<float> ws(d.expert, 1);
+    std::vector<Index> ids(static_cast<std::size_t>(ws.size()));
+    std::iota(ids.begin(), ids.end(), Index(0));
+    Mat<float> w, truth;
+    ws.gather(ids, w, &truth);
+    CHECK(regression_score(a, truth).r2 == doctest::Approx(t.report.expert_actions->r2).epsilon(1e-5));
+    // The stored configuration, field by field.
+    const Checkpoint ck = Checkpoint::read(path);
+    CHECK(ck.meta("lam.config.idm.type") == "st_vivit_idm");
+    CHECK(ck.meta("lam.config.fdm.type") == "st_vivit_fdm");
+    CHECK(ck.meta("lam.config.idm.height") == "16");
+    CHECK(ck.meta("lam.config.idm.patch") == "8");
+    CHECK(ck.meta("lam.config.fdm.dim") == "16");
+    CHECK(ck.meta("sizes.type") == "st_vivit_sizes");
+    CHECK(ck.meta("sizes.shared.latent_dim") == "4");
+    auto rewrite = [&](const std::string& key, const std::string& value) {
+      Checkpoint bad = Checkpoint::read(path);
+      bad.set_meta(key, value);
+      const std::string p2 = path + ".bad";
+      bad.write(p2);
+      return p2;
+    };
+    CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.idm.patch", "x")), doctest::Contains("lam.config.idm.patch"),
+                         CheckpointError);
+    CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.fdm.patch", "7")), doctest::Contains("patch size 7 must divide"),
+                         CheckpointError);  // 16 is not a multiple of 7
+    CHECK_THROWS_WITH_AS(load_latent_annotator(rewrite("lam.config.idm.type", "transformer_idm")), doctest::Contains("expected st_vivit_idm"),
+                         CheckpointError);
+    std::filesystem::remove(path + ".bad");
+    std::filesystem::remove(path);
+  }
+}
+
+TEST_CASE("image methods refuse state data and state methods refuse frames, by name") {
+  const Video d;
+  LinearSystem sys{1};
+  const auto unl = sys.episodes(4, 10, 1, false), lab = sys.episodes(4, 10, 2, true), ex = sys.episodes(2, 10, 3, true, true);
+  CHECK_THROWS_WITH_AS(train_method(tiny("clam-vivit"), MethodData{&unl, &lab, &ex, nullptr}),
+                       doctest::Contains("clam-vivit: the ST-ViViT backbone needs image frames"), DataError);
+  CHECK_THROWS_WITH_AS(train_method(tiny("clam-mlp"), d.view()), doctest::Contains("16x16x3 uint8 frames"), DataError);
+}
