@@ -56,6 +56,7 @@ TEST_CASE("every method trains and its run-time policy acts and round-trips thro
   const Data d;
   for (const auto& info : method_list()) {
     INFO(info.name);
+    if (info.props.uses_lam() && info.props.backbone == Backbone::st_vivit) continue;  // image data: tests/train/vivit_methods.cpp
     auto t = train_method(small(info.name, 200), d.view());
     REQUIRE(t.policy);
     CHECK(t.report.method == info.name);

@@ -8,6 +8,7 @@
 #include <clam/train/methods.hpp>
 #include <doctest/doctest.h>
 
+#include <cstring>
 #include <filesystem>
 #include <numeric>
 
@@ -57,6 +58,20 @@ TEST_CASE("clam-vivit and lapo-vivit: ST-ViViT backbone in the registry, lam.ckp
     auto t = train_method(tiny(m), d.view());
     REQUIRE(t.save_model);
     REQUIRE(t.report.expert_actions);
+    // The run-time policy (MLP latent policy over the flattened frame, MLP decoder) round-trips
+    // through its file and acts bitwise alike.
+    const std::string ppath = (std::filesystem::temp_directory_path() / (std::string("clam_vivit_policy_") + m + ".ckpt")).string();
+    t.save(ppath);
+    using Net = MlpNet<float>;
+    auto loaded = RuntimePolicy<Net, Net>::load(ppath);
+    std::filesystem::remove(ppath);
+    REQUIRE(loaded.obs_dim() == 16 * 16 * 3);
+    std::vector<float> o(16 * 16 * 3), a1(2), a2(2);
+    d.expert.observation(3, o.data());
+    t.policy->act(o, a1);
+    loaded.act(o, a2);
+    for (float v : a1) CHECK(std::isfinite(v));
+    CHECK(std::memcmp(a1.data(), a2.data(), sizeof(float) * a1.size()) == 0);
     const std::string path = (std::filesystem::temp_directory_path() / (std::string("clam_vivit_") + m + ".ckpt")).string();
     t.save_model(path);
     const auto annot = load_latent_annotator(path);
