@@ -1,2 +1,3 @@
 clam_add_test(test_train_methods methods.cpp)
 clam_add_test(test_train_act_methods act_methods.cpp)
+clam_add_test(test_train_vivit_methods vivit_methods.cpp)

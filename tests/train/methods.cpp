@@ -58,6 +58,7 @@ TEST_CASE("every method trains and its run-time policy acts and round-trips thro
   unlabeled_stats.fit(d.unl.observations());
   for (const auto& info : method_list()) {
     INFO(info.name);
+    if (info.props.uses_lam() && info.props.backbone == Backbone::st_vivit) continue;  // image data: tests/train/vivit_methods.cpp
     auto t = train_method(small(info.name, 200), d.view());
     REQUIRE(t.policy);
     CHECK(t.report.method == info.name);
