@@ -127,6 +127,7 @@ TEST_CASE("policy = act: every method that has it trains an ACT policy whose fil
   const Data d;
   for (const auto& info : method_list()) {
     INFO(info.name);
+    if (info.props.uses_lam() && info.props.backbone == Backbone::st_vivit) continue;  // image data: tests/train/vivit_methods.cpp
     if (info.name == "dynamo") {
       CHECK_THROWS_WITH_AS(train_method(small_act(info.name), d.view()), doctest::Contains("policy = act"), ConfigError);
       continue;

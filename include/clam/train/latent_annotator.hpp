@@ -99,7 +99,7 @@ class LamAnnotator final : public LatentAnnotator {
       auto lam = std::make_shared<Lam>(cfg);
       lam->load(ck, "lam.");
       Normalizer<float> on, an;
-      on.load(ck, "obs_norm.", lam->obs_dim());
+      on.load(ck, "obs_norm.", observation_norm_dim(sizes, lam->obs_dim()));
       an.load(ck, "act_norm.", lam->act_dim());
       return std::make_unique<LamAnnotator>(std::move(lam), sizes, std::move(on), std::move(an), denorm);
     } catch (const CheckpointError&) {
@@ -110,6 +110,15 @@ class LamAnnotator final : public LatentAnnotator {
   }
 
  private:
+  // What the stored observation normaliser holds: a mean and deviation per feature for states,
+  // per channel for image frames (detail::fit_obs, what the run-time policy applies to a frame).
+  static Index observation_norm_dim(const Sizes& s, Index obs_dim) {
+    if constexpr (requires { s.frame().channels; })
+      return s.frame().channels;
+    else
+      return obs_dim;
+  }
+
   std::shared_ptr<const Lam> lam_;
   Sizes sizes_;
   Normalizer<float> on_, an_;
