@@ -233,9 +233,9 @@ TEST_CASE("clam-import robomimic: demos in numeric order, keys concatenated in t
   const auto ds = TrajectoryDataset<float>::load(dir.file("frames"), ActionsOnLoad::required);
   CHECK(ds.is_image());
   CHECK(ds.frames().bytes()[3] == 2);  // kept as uint8; floats u / 255 when gathered
-  Mat<float> first;
-  ds.frames().gather_frames(std::vector<Index>{0}, first);
-  CHECK(first(3, 0) == doctest::Approx(2.0 / 255));
+  Mat<float> first_frame;
+  ds.frames().gather_frames(std::vector<Index>{0}, first_frame);
+  CHECK(first_frame(3, 0) == doctest::Approx(2.0 / 255));
 
   ImportOptions first;
   first.max_episodes = 1;
