@@ -232,10 +232,10 @@ TEST_CASE("clam-import robomimic: demos in numeric order, keys concatenated in t
   img.write(dir.file("frames"));
   const auto ds = TrajectoryDataset<float>::load(dir.file("frames"), ActionsOnLoad::required);
   CHECK(ds.is_image());
-  CHECK(ds.frames().bytes()[3] == 2);  // kept as uint8; floats u / 255 when gathered
-  Mat<float> first_frame;
-  ds.frames().gather_frames(std::vector<Index>{0}, first_frame);
-  CHECK(first_frame(3, 0) == doctest::Approx(2.0 / 255));
+  CHECK(ds.frames().bytes()[3 * 12] == 2);  // kept as uint8 (frame 3, demo_2's first); floats u / 255 when gathered
+  Mat<float> frame3;
+  ds.frames().gather_frames(std::vector<Index>{3}, frame3);
+  CHECK(frame3(0, 0) == doctest::Approx(2.0 / 255));
 
   ImportOptions first;
   first.max_episodes = 1;
