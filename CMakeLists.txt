@@ -11,6 +11,7 @@ endif()
 option(CLAM_BUILD_TESTS "Build clam's tests" ${CLAM_TOP_LEVEL})
 option(CLAM_BUILD_EXAMPLES "Build clam's examples (MuJoCo experiment, WidowX controller, CLI tools)" ${CLAM_TOP_LEVEL})
 option(CLAM_BUILD_BENCHMARKS "Build clam's Google Benchmark suite" ${CLAM_TOP_LEVEL})
+option(CLAM_BENCH_OPENMP "Also build each benchmark's OpenMP variant (NAME_omp); scripts/test turns it off: same sources" ON)
 option(CLAM_SANITIZE "Build tests and examples with AddressSanitizer and UBSan" OFF)
 option(CLAM_NATIVE "Build benchmarks and examples with -march=native (never applied to consumers)" OFF)
 option(CLAM_WITH_BLAS "Also provide clam::clam_blas: clam whose large products run in OpenBLAS (EIGEN_USE_BLAS); opt-in, see docs/performance.md" OFF)
@@ -96,6 +97,14 @@ endif()
 # enable_testing() comes first so that examples can register their own ctest tests.
 if(CLAM_BUILD_TESTS)
   enable_testing()
+  # doctest's main() compiled once for every test executable (it was one copy per test, about
+  # 8 s of compiling each, minutes per build).
+  find_package(doctest REQUIRED)
+  add_library(clam_doctest_main STATIC tests/doctest_main.cpp tests/support/test_data_dir.cpp)
+  target_link_libraries(clam_doctest_main PUBLIC doctest::doctest PRIVATE clam_dev_flags)
+  target_include_directories(clam_doctest_main PRIVATE tests)
+  set_source_files_properties(tests/support/test_data_dir.cpp PROPERTIES
+    COMPILE_DEFINITIONS CLAM_TEST_FIXTURES_PATH="${PROJECT_SOURCE_DIR}/tests/fixtures")
 endif()
 if(CLAM_BUILD_EXAMPLES)
   add_subdirectory(examples)

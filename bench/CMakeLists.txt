@@ -1,7 +1,7 @@
 find_package(benchmark REQUIRED)
 find_package(OpenMP COMPONENTS CXX)
 # One executable per bench/*.cpp, plus variants of it:
-#  - NAME_omp   (OpenMP found): built with -fopenmp, so Eigen threads its matrix products
+#  - NAME_omp   (OpenMP found, CLAM_BENCH_OPENMP on): built with -fopenmp, so Eigen threads its matrix products
 #                (Eigen::setNbThreads) and clam's optimizer loops run in parallel;
 #  - NAME_blas  (CLAM_WITH_BLAS=ON): linked to clam::clam_blas, products in OpenBLAS (and, with
 #                OpenMP, clam's own sweeps threaded as in NAME_omp).
@@ -13,7 +13,7 @@ foreach(src ${CLAM_BENCH_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
   target_link_libraries(${name} PRIVATE clam::clam clam_dev_flags benchmark::benchmark ${CMAKE_DL_LIBS})
-  if(OpenMP_CXX_FOUND)
+  if(OpenMP_CXX_FOUND AND CLAM_BENCH_OPENMP)
     add_executable(${name}_omp ${src})
     target_link_libraries(${name}_omp PRIVATE clam::clam clam_dev_flags benchmark::benchmark OpenMP::OpenMP_CXX ${CMAKE_DL_LIBS})
   endif()

@@ -3,10 +3,9 @@ find_package(Threads REQUIRED)
 
 # clam_add_test(NAME src...): one doctest executable registered with ctest.
 function(clam_add_test name)
-  add_executable(${name} ${ARGN} ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
-  target_link_libraries(${name} PRIVATE clam::clam clam_dev_flags doctest::doctest Threads::Threads)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE clam::clam clam_dev_flags clam_doctest_main Threads::Threads)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-  target_compile_definitions(${name} PRIVATE CLAM_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/fixtures")
   add_test(NAME ${name} COMMAND ${name})
 endfunction()
 

@@ -37,14 +37,14 @@ if(CLAM_BUILD_TESTS)
   set(WX_TEST_DIR ${CMAKE_CURRENT_BINARY_DIR}/test-output)
 
   # In-process: the dry-run preview equals what the real driver sends (simulated servo bus).
-  add_executable(test_widowx_preview tests/test_preview_sim.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
+  add_executable(test_widowx_preview tests/test_preview_sim.cpp)
   target_include_directories(test_widowx_preview PRIVATE ${CLAM_WIDOWX_INCLUDE})
-  target_link_libraries(test_widowx_preview PRIVATE clam::robot clam_dev_flags doctest::doctest)
+  target_link_libraries(test_widowx_preview PRIVATE clam::robot clam_dev_flags clam_doctest_main)
 
   # The controller executable end to end (subprocesses: exit codes, messages, goal logs).
-  add_executable(test_widowx_controller tests/test_controller.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
+  add_executable(test_widowx_controller tests/test_controller.cpp)
   target_include_directories(test_widowx_controller PRIVATE ${CLAM_WIDOWX_INCLUDE})
-  target_link_libraries(test_widowx_controller PRIVATE clam::robot clam_dev_flags doctest::doctest)
+  target_link_libraries(test_widowx_controller PRIVATE clam::robot clam_dev_flags clam_doctest_main)
   target_compile_definitions(test_widowx_controller PRIVATE
     WX_CONTROLLER="$<TARGET_FILE:clam_widowx_controller>" WX_TEST_DIR="${WX_TEST_DIR}")
   add_dependencies(test_widowx_controller clam_widowx_controller)
@@ -52,9 +52,9 @@ if(CLAM_BUILD_TESTS)
   set(WX_CASES sim dry_run_sim mismatch signal faults)
   if(TARGET clam_widowx_mujoco)
     # In-process: the MuJoCo arm's kinematics, observation, action convention and limits.
-    add_executable(test_widowx_mujoco tests/test_mujoco_widowx.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
+    add_executable(test_widowx_mujoco tests/test_mujoco_widowx.cpp)
     target_include_directories(test_widowx_mujoco PRIVATE ${CLAM_WIDOWX_INCLUDE})
-    target_link_libraries(test_widowx_mujoco PRIVATE clam_widowx_mujoco clam_dev_flags doctest::doctest)
+    target_link_libraries(test_widowx_mujoco PRIVATE clam_widowx_mujoco clam_dev_flags clam_doctest_main)
     target_compile_definitions(test_widowx_controller PRIVATE WX_HAVE_MUJOCO=1 WX_DEMO_POLICY="${WX_TEST_DIR}/demo/policy.ckpt")
     add_dependencies(test_widowx_controller clam_widowx_demo_policy)
     list(APPEND WX_CASES mujoco dry_run_mujoco)

@@ -16,6 +16,7 @@
 #include <string>
 #include <unistd.h>
 #include <vector>
+#include "support/test_data_dir.hpp"
 
 namespace clam_fuzz {
 

@@ -19,6 +19,7 @@
 #include <string>
 
 #include "support/temp_dir.hpp"
+#include "support/test_data_dir.hpp"
 
 using namespace clam;
 namespace fs = std::filesystem;

@@ -10,6 +10,7 @@
 #include <cstring>
 #include <string>
 #include <vector>
+#include "support/test_data_dir.hpp"
 
 using namespace clam;
 

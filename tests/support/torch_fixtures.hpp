@@ -22,6 +22,7 @@
 #include <fstream>
 #include <set>
 #include <string>
+#include "support/test_data_dir.hpp"
 
 namespace torchfx {
 

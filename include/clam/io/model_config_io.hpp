@@ -152,10 +152,10 @@ struct ConfigIO<Fsq<T>> : detail::FieldConfigIO<ConfigIO<Fsq<T>>, typename Fsq<T
 // ---- the Transformer variant's parts
 
 namespace detail {
-// The fields the Transformer IDM and FDM Configs share.
+// The fields of every attention body over a window (Transformer and ST-ViViT IDM / FDM), in
+// their order in the files.
 template <class IO, class C>
-void transformer_body_fields(IO& io, C& c) {
-  io("obs_dim", c.obs_dim);
+void attention_body_fields(IO& io, C& c) {
   io("context", c.context);
   io("dim", c.dim);
   io("heads", c.heads);
@@ -165,6 +165,12 @@ void transformer_body_fields(IO& io, C& c) {
   io("activation", c.activation);
   io("norm_first", c.norm_first);
   io("norm_eps", c.norm_eps);
+}
+// The fields the Transformer IDM and FDM Configs share.
+template <class IO, class C>
+void transformer_body_fields(IO& io, C& c) {
+  io("obs_dim", c.obs_dim);
+  attention_body_fields(io, c);
 }
 }  // namespace detail
 

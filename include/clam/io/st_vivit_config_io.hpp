@@ -15,15 +15,7 @@ void st_vivit_body_fields(IO& io, C& c) {
   io("width", c.width);
   io("channels", c.channels);
   io("patch", c.patch);
-  io("context", c.context);
-  io("dim", c.dim);
-  io("heads", c.heads);
-  io("ff_dim", c.ff_dim);
-  io("layers", c.layers);
-  io("dropout", c.dropout);
-  io("activation", c.activation);
-  io("norm_first", c.norm_first);
-  io("norm_eps", c.norm_eps);
+  attention_body_fields(io, c);
 }
 }  // namespace detail
 

@@ -87,12 +87,9 @@ class StVivitIdm {
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
     const Index L = tokens();
     const Context ic = ctx.with_layout(L);
-    const auto cls = detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L);
-    head_.weight().grad().noalias() += dy * cls.transpose();
-    head_.bias().grad().col(0) += dy.rowwise().sum();
     ensure_shape(c.dh, cfg_.dim, c.h.cols());
-    c.dh.setZero();
-    detail::token_of<T>(c.dh, L - 1, L).noalias() = head_.weight().value().transpose() * dy;
+    c.dh.setZero();  // only the CLS token of o_{t+1} feeds the head
+    head_.backward(detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L), dy, detail::token_of<T>(c.dh, L - 1, L));
     enc_.backward(c.tokens, c.h, c.dh, &c.dtokens, c.enc, ic);
     tok_.backward(x, c.tokens, c.dtokens, dx, c.tok, ic);
   }

@@ -85,14 +85,7 @@ void set_st_vivit_body(C& c, const StVivitSizes& s, Index layers) {
   c.width = s.width;
   c.channels = s.channels;
   c.patch = s.patch;
-  c.context = s.shared.context;
-  c.dim = s.dim;
-  c.heads = s.heads;
-  c.ff_dim = s.ff_dim;
-  c.layers = layers;
-  c.dropout = s.dropout;
-  c.activation = s.activation;
-  c.norm_first = s.norm_first;
+  set_attention_body(c, s, layers);
 }
 }  // namespace detail
 

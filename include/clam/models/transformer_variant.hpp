@@ -313,10 +313,10 @@ struct TransformerSizes {
 };
 
 namespace detail {
-// The fields every Transformer part's Config shares, from the variant's sizes.
-template <class C>
-void set_transformer_body(C& c, const TransformerSizes& s, Index layers) {
-  c.obs_dim = s.shared.obs_dim;
+// The attention sizes every body over a window takes from its variant's sizes (Transformer and
+// ST-ViViT IDM / FDM: `S` has shared.context, dim, heads, ff_dim, dropout, activation, norm_first).
+template <class C, class S>
+void set_attention_body(C& c, const S& s, Index layers) {
   c.context = s.shared.context;
   c.dim = s.dim;
   c.heads = s.heads;
@@ -325,6 +325,12 @@ void set_transformer_body(C& c, const TransformerSizes& s, Index layers) {
   c.dropout = s.dropout;
   c.activation = s.activation;
   c.norm_first = s.norm_first;
+}
+// The fields every Transformer part's Config shares, from the variant's sizes.
+template <class C>
+void set_transformer_body(C& c, const TransformerSizes& s, Index layers) {
+  c.obs_dim = s.shared.obs_dim;
+  set_attention_body(c, s, layers);
 }
 }  // namespace detail
 
