@@ -10,3 +10,12 @@ if(CLAM_BUILD_TESTS)
   add_test(NAME experiment_tiny_end_to_end
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tiny_run.sh $<TARGET_FILE:clam_experiment> ${CMAKE_CURRENT_BINARY_DIR}/tiny)
 endif()
+
+# The coverage measurement (coverage.hpp) on hand-made sets.
+if(CLAM_BUILD_TESTS)
+  find_package(doctest REQUIRED)
+  add_executable(test_experiment_coverage coverage_tests.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
+  target_include_directories(test_experiment_coverage PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(test_experiment_coverage PRIVATE clam::clam clam_dev_flags doctest::doctest)
+  add_test(NAME experiment_coverage COMMAND test_experiment_coverage)
+endif()
