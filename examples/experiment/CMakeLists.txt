@@ -9,6 +9,10 @@ target_include_directories(clam_experiment PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} $
 if(CLAM_BUILD_TESTS)
   add_test(NAME experiment_tiny_end_to_end
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tiny_run.sh $<TARGET_FILE:clam_experiment> ${CMAKE_CURRENT_BINARY_DIR}/tiny)
+  # The same on 64x64 camera frames (--obs images); skipped (77) where EGL is missing.
+  add_test(NAME experiment_images_tiny_end_to_end
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tiny_images.sh $<TARGET_FILE:clam_experiment> ${CMAKE_CURRENT_BINARY_DIR}/tiny-images)
+  set_tests_properties(experiment_images_tiny_end_to_end PROPERTIES SKIP_RETURN_CODE 77)
 endif()
 
 # The coverage measurement (coverage.hpp) on hand-made sets.

@@ -2,8 +2,14 @@
 // tasks. Generates (or reuses) the three data regimes per task, trains every method for every
 // seed, evaluates each policy over many rollouts, and writes a table, results.csv and a chart.
 //
-//   clam-experiment [--out DIR] [--scale small|paper] [--tasks a,b] [--methods m,n] [--seeds 3]
-//                   [--rollouts 50] [--data-root DIR] [--threads N] [--ablation] [--quiet]
+// With --obs images the same on 64x64 camera frames: the data carries frames.npy, every method
+// trains on frames with the ACT-style image policy, and the evaluation renders the task camera in
+// the closed loop. Beside the scores, coverage.csv: how much of the expert's state space D_labeled
+// covers (coverage.hpp).
+//
+//   clam-experiment [--out DIR] [--obs states|images] [--scale small|paper] [--tasks a,b]
+//                   [--methods m,n] [--seeds 3] [--rollouts 50] [--data-root DIR] [--threads N]
+//                   [--ablation] [--quiet]
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -18,13 +24,17 @@
 #include <sstream>
 #include <thread>
 
+#include <sys/resource.h>
+
 #include <clam/train/methods.hpp>
 
 #include "bar_chart.hpp"
+#include "coverage.hpp"
 #include "common/episode_split.hpp"
 #include "common/tool_main.hpp"
 #include "clam_mujoco/datagen.hpp"
 #include "clam_mujoco/evaluate.hpp"
+#include "clam_mujoco/render.hpp"
 #include "clam_mujoco/tasks.hpp"
 
 namespace cm = clam::mujoco;
@@ -33,17 +43,49 @@ using clam::Index;
 
 namespace {
 
-const char* kDescription = R"(Runs the paper's comparison on the MuJoCo tasks: data generation (cached), training of every
+// The methods of each observation kind, in table order: the paper's comparison on states, and
+// its image counterparts (the ST-ViViT latent action models, the same baselines on frames).
+const std::vector<std::string> kStateMethods = {"bc", "lapo", "lapa", "dynamo", "vpt", "clam-mlp", "bc-expert"};
+const std::vector<std::string> kImageMethods = {"bc", "vpt", "lapo-vivit", "lapa-vivit", "dynamo", "clam-vivit", "bc-expert"};
+constexpr cm::FrameSize kImageFrames{64, 64};
+// The tasks of the small image scale (all six at --scale paper or with --tasks).
+const std::vector<std::string> kImageSmallTasks = {"reach-block", "push-button", "close-microwave", "place-in-bin", "hopper", "halfcheetah"};
+// What the small image scale gives up against the paper to fit 60 minutes on 2 cores
+// (docs/experiments.md, "Image experiment", has the measured job times behind it).
+const char* kImageBudgetCut = "IMAGE_BUDGET_CUT";
+
+std::string join(const std::vector<std::string>& v) {
+  std::string out;
+  for (const auto& x : v) out += (out.empty() ? "" : ",") + x;
+  return out;
+}
+
+std::string description() {
+  return R"(Runs the paper's comparison on the MuJoCo tasks: data generation (cached), training of every
 method for every seed, evaluation, and a Table-1-shaped summary.
-Outputs in --out: results.csv (method,task,seed,metric,score), decoding.csv, table.md, chart.png
-(ablation: ablation.csv, ablation_table.md, ablation_*.png).)";
+Outputs in --out: results.csv (method,task,seed,metric,score), decoding.csv, table.md, chart.png,
+coverage.csv (ablation: ablation.csv, ablation_table.md, ablation_*.png, coverage.csv).
+
+--obs images: every method on 64x64 RGB frames of the task camera (data with frames.npy under
+runs/data/<scale>-frames64), the ACT-style image policy for all, the closed-loop evaluation
+rendering the camera every step. Methods: )" +
+         join(kImageMethods) + ". The small image scale fits 60 minutes from a clean clone on 2 cores: " + kImageBudgetCut +
+         R"(. --scale paper keeps the paper's sizes (ST-ViViT 256 wide, 3 + 3 blocks; ACT 512 wide, 3 layers).
+
+Coverage (coverage.csv, table.md): per task, the fraction of expert observations whose nearest
+D_labeled (and, for reference, D_unlabeled) observation lies within --coverage-radius, and the
+median nearest-neighbour distance; distances are the RMS over state features of the difference
+z-scored with D_unlabeled's statistics (states even in the image run).)";
+}
 
 std::string display(const std::string& m) {
   static const std::map<std::string, std::string> names = {
       {"bc", "BC-AL"},          {"lapo", "LAPO"},           {"lapa", "LAPA"},
       {"dynamo", "DynaMo"},     {"vpt", "VPT"},             {"clam-mlp", "MLP-CLAM"},
       {"clam-transformer", "Transformer-CLAM"},             {"bc-expert", "BC-Expert"},
-      {"clam-mlp-nojt", "Cont/noJT"},                       {"vq-jt", "Disc/JT"}};
+      {"clam-mlp-nojt", "Cont/noJT"},                       {"vq-jt", "Disc/JT"},
+      {"clam-vivit", "ST-ViViT-CLAM"},                      {"lapo-vivit", "LAPO (ST-ViViT)"},
+      {"lapa-vivit", "LAPA (ST-ViViT)"}};
   auto it = names.find(m);
   return it == names.end() ? m : it->second;
 }
@@ -61,6 +103,42 @@ struct Scale {
   cm::DataConfig data;
   clam::MethodConfig method;
 };
+
+// The image scales: the same data sizes with 64x64 frames; the ST-ViViT latent action models and
+// the ACT-style image policy of every method. Small: StVivitSizes::small / ActPolicySizes::small
+// and the step budget of kImageBudgetCut; paper: the paper's sizes and steps.
+Scale make_image_scale(const std::string& name) {
+  Scale s;
+  auto& m = s.method;
+  m.policy = clam::PolicyKind::act;
+  m.beta = clam::kImageDecoderLossWeight;
+  const clam::FrameShape f{kImageFrames.height, kImageFrames.width, 3};
+  if (name == "small") {
+    s.data = cm::DataConfig::defaults();
+    const auto v = clam::StVivitSizes::small(f, 0);
+    m.vivit = v;
+    m.sizes = v.shared;
+    m.sizes.obs_dim = m.sizes.act_dim = 0;  // from the data
+    m.sizes.idm_hidden = m.sizes.fdm_hidden = {128, 128};
+    m.sizes.context = 1;
+    m.act_policy = clam::ActPolicySizes::small();
+    m.lam_steps = 1000;
+    m.idm_steps = m.policy_steps = 1000;
+    m.batch_size = 32;
+  } else if (name == "paper") {
+    s.data = cm::DataConfig::paper();
+    m.vivit = clam::StVivitSizes::paper(f, 0);  // 256 wide, 4 heads, feed-forward 2048, 3 + 3 blocks, patch 16
+    m.vivit.shared = {};
+    m.act_policy = {};                          // ACT: 512 wide, 8 heads, 3 layers, chunk 5
+    m.lam_steps = 50000;
+    m.idm_steps = m.policy_steps = 20000;
+    m.warmup_steps = 2500;
+  } else {
+    throw clam::tools::UsageError("--scale must be small or paper (got '" + name + "')");
+  }
+  s.data.frames = kImageFrames;
+  return s;
+}
 
 Scale make_scale(const std::string& name) {
   Scale s;
@@ -100,7 +178,7 @@ struct Job {
   double labeled_fraction = 1.0;
   int seed = 0;
   // results
-  double score = NAN, mean_return = NAN, success = NAN, seconds = 0;
+  double score = NAN, mean_return = NAN, success = NAN, seconds = 0, train_cpu = 0, eval_cpu = 0;
   std::optional<clam::RegressionScore> holdout, expert;
 };
 
@@ -115,11 +193,35 @@ class PolicyAdapter final : public cm::Policy {
   clam::ActionPolicy<float>& p_;
 };
 
+// cm::ImagePolicy view of a trained image policy: it reads the rendered frame only.
+class ImagePolicyAdapter final : public cm::ImagePolicy {
+ public:
+  explicit ImagePolicyAdapter(clam::ActionPolicy<float>& p) : p_(p) {}
+  void reset(std::uint64_t) override { p_.reset(); }
+  void act(std::span<const float>, std::span<const std::uint8_t> frame, std::span<float> action) override { p_.act(frame, action); }
+
+ private:
+  clam::ActionPolicy<float>& p_;
+};
+
+struct RegimeCoverage {
+  std::string regime;
+  clam::experiment::Coverage coverage;
+};
+
 struct TaskSets {
   cm::TaskData meta;
   std::unique_ptr<cm::Task> task;
-  clam::TrajectoryDataset<float> unlabeled, labeled, expert;
+  clam::TrajectoryDataset<float> unlabeled, labeled, expert;  // states, or frames with --obs images
+  std::vector<RegimeCoverage> coverage;                       // of the expert's states, per regime
 };
+
+// CPU seconds of the calling thread (training and rendering run in the job's thread).
+double thread_cpu_seconds() {
+  rusage u{};
+  getrusage(RUSAGE_THREAD, &u);
+  return double(u.ru_utime.tv_sec + u.ru_stime.tv_sec) + 1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
 
 double mean(const std::vector<double>& v) {
   double s = 0;
@@ -137,22 +239,26 @@ double stderr_of(const std::vector<double>& v) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  clam::tools::Tool tool("clam-experiment", kDescription);
+  clam::tools::Tool tool("clam-experiment", description());
   CLI::App& app = tool.app();
-  std::string scale_name = "small", tasks_opt, methods_opt, labeled_mix;
+  std::string scale_name = "small", obs_kind = "states", tasks_opt, methods_opt, labeled_mix;
   std::optional<std::string> out_opt, data_root_opt;
   int seeds = 3, rollouts = 50, threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   std::optional<std::int64_t> lam_steps, policy_steps, idm_steps;
-  std::optional<Index> hidden, latent_dim;
+  std::optional<Index> hidden, latent_dim, batch_size;
+  std::optional<int> unlabeled_episodes, labeled_episodes, expert_episodes;
+  double coverage_radius = 0.25;
   bool ablation = false, quiet = false, list = false;
   using clam::tools::in_range;
   app.add_option("--out", out_opt, "output directory (default runs/experiment, or runs/ablation with --ablation)");
   app.add_option("--scale", scale_name, "small (minutes on 2 cores) or paper (the paper's data and network sizes)")
       ->check(CLI::IsMember({"small", "paper"}));
-  app.add_option("--tasks", tasks_opt, "comma-separated tasks (default: all; see --list)");
+  app.add_option("--obs", obs_kind, "states, or images (64x64 camera frames, ACT image policies, rendered closed-loop evaluation)")
+      ->check(CLI::IsMember({"states", "images"}));
+  app.add_option("--tasks", tasks_opt, "comma-separated tasks (default: all; images at the small scale: " + join(kImageSmallTasks) + "; see --list)");
   app.add_option("--methods", methods_opt,
-                 "comma-separated methods (default: bc,lapo,lapa,dynamo,vpt,clam-mlp,bc-expert; also clam-transformer, clam-mlp-nojt, "
-                 "vq-jt; see --list)");
+                 "comma-separated methods (default: " + join(kStateMethods) + "; also clam-transformer, clam-mlp-nojt, vq-jt; images: " +
+                     join(kImageMethods) + "; see --list)");
   app.add_option("--seeds", seeds, "training seeds per method and task")->check(in_range(1, 100));
   app.add_option("--rollouts", rollouts, "evaluation rollouts per seed")->check(in_range(1, 100000));
   app.add_option("--lam-steps", lam_steps, "override the scale's stage-1 updates")->check(in_range<std::int64_t>(0, 100000000));
@@ -160,7 +266,14 @@ int main(int argc, char** argv) {
   app.add_option("--idm-steps", idm_steps, "override the scale's VPT inverse-dynamics updates")->check(in_range<std::int64_t>(0, 100000000));
   app.add_option("--hidden", hidden, "override the scale's hidden width")->check(in_range<Index>(1, 65536));
   app.add_option("--latent-dim", latent_dim, "override the scale's latent size")->check(in_range<Index>(1, 4096));
-  app.add_option("--data-root", data_root_opt, "data cache (default runs/data/<scale>, or runs/data/<scale>-labeled-R-P-M with --labeled-mix)");
+  app.add_option("--batch-size", batch_size, "override the scale's batch size")->check(in_range<Index>(1, 65536));
+  app.add_option("--unlabeled-episodes", unlabeled_episodes, "override the scale's D_unlabeled episodes")->check(in_range(1, 1000000));
+  app.add_option("--labeled-episodes", labeled_episodes, "override the scale's D_labeled episodes")->check(in_range(1, 1000000));
+  app.add_option("--expert-episodes", expert_episodes, "override the scale's expert episodes")->check(in_range(1, 1000000));
+  app.add_option("--coverage-radius", coverage_radius, "coverage: the distance (RMS z-score over state features) counted as covered")
+      ->check(in_range(0.0, 1000.0));
+  app.add_option("--data-root", data_root_opt,
+                 "data cache (default runs/data/<scale>, runs/data/<scale>-frames64 with --obs images, + -labeled-R-P-M with --labeled-mix)");
   app.add_option("--labeled-mix", labeled_mix,
                  "behaviour fractions R,P,M of D_labeled: random, play, medium (default 0.3,0.4,0.3; never expert), e.g. 0.5,0.5,0");
   app.add_option("--threads", threads, "parallel training jobs (default: all cores)")->check(in_range(1, 256));
@@ -177,7 +290,12 @@ int main(int argc, char** argv) {
       for (const auto& m : clam::method_list()) std::cout << "  " << m.name << " (" << display(m.name) << "): " << m.description << '\n';
       return 0;
     }
-    Scale scale = make_scale(scale_name);
+    const bool images = obs_kind == "images";
+    if (images && ablation) throw clam::tools::UsageError("--ablation runs on states only (drop --obs images)");
+    Scale scale = images ? make_image_scale(scale_name) : make_scale(scale_name);
+    scale.data.unlabeled_episodes = unlabeled_episodes.value_or(scale.data.unlabeled_episodes);
+    scale.data.labeled_episodes = labeled_episodes.value_or(scale.data.labeled_episodes);
+    scale.data.expert_episodes = expert_episodes.value_or(scale.data.expert_episodes);
     const fs::path out = out_opt.value_or(ablation ? "runs/ablation" : "runs/experiment");
     std::string data_suffix;
     if (!labeled_mix.empty()) {
@@ -198,12 +316,13 @@ int main(int argc, char** argv) {
       scale.data.labeled_mix = {v[0], v[1], v[2], 0.0};
       data_suffix = "-labeled-" + f[0] + "-" + f[1] + "-" + f[2];
     }
-    const fs::path data_root = data_root_opt.value_or("runs/data/" + scale_name + data_suffix);
+    const fs::path data_root = data_root_opt.value_or("runs/data/" + scale_name + (images ? "-frames64" : "") + data_suffix);
     auto& mc = scale.method;
     mc.lam_steps = lam_steps.value_or(mc.lam_steps);
     mc.policy_steps = policy_steps.value_or(mc.policy_steps);
     mc.idm_steps = idm_steps.value_or(mc.idm_steps);
     mc.sizes.latent_dim = latent_dim.value_or(mc.sizes.latent_dim);
+    mc.batch_size = batch_size.value_or(mc.batch_size);
     if (hidden) {
       const Index h = *hidden;
       mc.sizes.idm_hidden = mc.sizes.fdm_hidden = mc.sizes.policy_hidden = {h, h};
@@ -216,29 +335,61 @@ int main(int argc, char** argv) {
     if (!tasks_opt.empty()) {
       tasks = split(tasks_opt);
       for (const auto& t : tasks) cm::make_task(t);  // validates names
+    } else if (images && scale_name == "small") {
+      tasks = kImageSmallTasks;
     } else {
       for (const auto& t : cm::task_names())
         if (!ablation || !cm::is_locomotion(t)) tasks.push_back(t);
     }
-    const std::vector<std::string> methods =
-        !methods_opt.empty() ? split(methods_opt) : std::vector<std::string>{"bc", "lapo", "lapa", "dynamo", "vpt", "clam-mlp", "bc-expert"};
+    const std::vector<std::string> methods = !methods_opt.empty() ? split(methods_opt) : images ? kImageMethods : kStateMethods;
     for (const auto& m : methods) clam::method_info(m);
     fs::create_directories(out);
 
+    std::string why;
+    if (images && !cm::rendering_available(&why))
+      throw std::runtime_error("--obs images renders the task camera, and rendering is unavailable here: " + why);
+
     // ---- data ----
+    const std::string labeled_regime = labeled_mix.empty() ? "labeled" : data_suffix.substr(1);
     std::map<std::string, TaskSets> sets;
+    double coverage_seconds = 0;
     for (const auto& t : tasks) {
       TaskSets ts;
       ts.meta = cm::ensure_task_data(t, data_root, scale.data, quiet ? nullptr : &std::cerr);
       ts.task = cm::make_task(t, scale.data.task_options());
-      ts.unlabeled = clam::TrajectoryDataset<float>::load((ts.meta.dir / "unlabeled").string(), clam::ActionsOnLoad::ignore);
-      ts.labeled = clam::TrajectoryDataset<float>::load((ts.meta.dir / "labeled").string(), clam::ActionsOnLoad::required);
-      ts.expert = clam::TrajectoryDataset<float>::load((ts.meta.dir / "expert").string(), clam::ActionsOnLoad::required);
-      std::fprintf(stderr, "data %-16s unlabeled %5ld  labeled %5ld  expert %5ld transitions%s\n", t.c_str(),
-                   (long)ts.unlabeled.num_transitions(), (long)ts.labeled.num_transitions(), (long)ts.expert.num_transitions(),
-                   ts.meta.regenerated ? " (generated)" : " (cached)");
+      auto load = [&](const char* regime, clam::ActionsOnLoad a, clam::ObservationSource src) {
+        return clam::TrajectoryDataset<float>::load((ts.meta.dir / regime).string(), a, src);
+      };
+      using clam::ActionsOnLoad;
+      const auto src = images ? clam::ObservationSource::frames : clam::ObservationSource::observations;
+      ts.unlabeled = load("unlabeled", ActionsOnLoad::ignore, src);
+      ts.labeled = load("labeled", ActionsOnLoad::required, src);
+      ts.expert = load("expert", ActionsOnLoad::required, src);
+      if (images) {  // frames z-scored per channel with D_unlabeled's statistics, for every method alike
+        std::vector<double> mean, sd;
+        ts.unlabeled.frames().channel_statistics(mean, sd);
+        for (auto* d : {&ts.unlabeled, &ts.labeled, &ts.expert}) d->frames().set_channel_normalization(mean, sd);
+      }
+      {  // coverage of the expert's states, z-scored with D_unlabeled's statistics
+        const auto tc = std::chrono::steady_clock::now();
+        const auto st_unl = images ? load("unlabeled", ActionsOnLoad::ignore, clam::ObservationSource::observations) : ts.unlabeled;
+        const auto st_lab = images ? load("labeled", ActionsOnLoad::ignore, clam::ObservationSource::observations) : ts.labeled;
+        const auto st_exp = images ? load("expert", ActionsOnLoad::ignore, clam::ObservationSource::observations) : ts.expert;
+        clam::Normalizer<float> norm;
+        norm.fit(st_unl.observations());
+        for (const auto& [regime, set] : {std::pair<std::string, const clam::TrajectoryDataset<float>*>{labeled_regime, &st_lab},
+                                          {"unlabeled", &st_unl}})
+          ts.coverage.push_back({regime, clam::experiment::nearest_neighbour_coverage(st_exp.observations(), set->observations(), norm,
+                                                                                      coverage_radius)});
+        coverage_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - tc).count();
+      }
+      std::fprintf(stderr, "data %-16s unlabeled %5ld  labeled %5ld  expert %5ld transitions%s%s; expert states within %.2f of D_labeled: %.2f\n",
+                   t.c_str(), (long)ts.unlabeled.num_transitions(), (long)ts.labeled.num_transitions(), (long)ts.expert.num_transitions(),
+                   images ? ", 64x64 frames" : "", ts.meta.regenerated ? " (generated)" : " (cached)", coverage_radius,
+                   ts.coverage[0].coverage.fraction_within);
       sets.emplace(t, std::move(ts));
     }
+    if (!quiet) std::fprintf(stderr, "coverage measured in %.1f s\n", coverage_seconds);
 
     // ---- jobs ----
     std::vector<Job> jobs;
@@ -289,36 +440,64 @@ int main(int argc, char** argv) {
     std::atomic<std::size_t> next{0}, done{0};
     std::mutex io;
     const auto t0 = std::chrono::steady_clock::now();
+    std::mutex failure_mu;
+    std::exception_ptr failure;  // the first job that throws stops the run; its error is the run's
+    auto run_job = [&](Job& j) {
+      const TaskSets& ts = sets.at(j.task);
+      const auto tj = std::chrono::steady_clock::now();
+      const double cpu0 = thread_cpu_seconds();
+      clam::TrajectoryDataset<float> subset;
+      const clam::TrajectoryDataset<float>* lab = &ts.labeled;
+      if (j.labeled_fraction < 1.0) {  // a seeded draw of episodes, not the first ones recorded
+        subset = clam::tools::split_episodes(ts.labeled, std::max<Index>(1, Index(j.labeled_fraction * double(ts.labeled.num_episodes()) + 0.5)),
+                                             j.cfg.seed, "clam-experiment labelled subset")
+                     .drawn;
+        lab = &subset;
+      }
+      auto trained = clam::train_method(j.cfg, {&ts.unlabeled, lab, &ts.expert, nullptr});
+      const double cpu1 = thread_cpu_seconds();
+      const std::uint64_t eval_seed = 1000003ull * (j.seed + 1);
+      cm::EvalResult ev;
+      if (images) {  // the env renders the task camera every step; the policy reads the frame
+        const auto make_policy = [&]() -> std::unique_ptr<cm::ImagePolicy> { return std::make_unique<ImagePolicyAdapter>(*trained.policy); };
+        ev = cm::evaluate(ts.task->env_factory(), cm::ImagePolicyFactory(make_policy), *scale.data.frames, rollouts, eval_seed, 1);
+      } else {
+        const auto make_policy = [&]() -> std::unique_ptr<cm::Policy> { return std::make_unique<PolicyAdapter>(*trained.policy); };
+        ev = cm::evaluate(ts.task->env_factory(), cm::PolicyFactory(make_policy), rollouts, eval_seed, 1);
+      }
+      j.train_cpu = cpu1 - cpu0;
+      j.eval_cpu = thread_cpu_seconds() - cpu1;
+      j.score = ts.meta.reference.score(ev);
+      j.mean_return = ev.mean_return();
+      j.success = ev.success_rate();
+      j.holdout = trained.report.holdout_actions;
+      j.expert = trained.report.expert_actions;
+      j.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tj).count();
+    };
     auto worker = [&] {
       for (std::size_t i; (i = next.fetch_add(1)) < jobs.size();) {
         Job& j = jobs[i];
-        const TaskSets& ts = sets.at(j.task);
-        const auto tj = std::chrono::steady_clock::now();
-        clam::TrajectoryDataset<float> lab = ts.labeled;
-        if (j.labeled_fraction < 1.0)  // a seeded draw of episodes, not the first ones recorded
-          lab = clam::tools::split_episodes(ts.labeled, std::max<Index>(1, Index(j.labeled_fraction * double(ts.labeled.num_episodes()) + 0.5)),
-                                            j.cfg.seed, "clam-experiment labelled subset")
-                    .drawn;
-        auto trained = clam::train_method(j.cfg, {&ts.unlabeled, &lab, &ts.expert, nullptr});
-        const auto make_policy = [&]() -> std::unique_ptr<cm::Policy> { return std::make_unique<PolicyAdapter>(*trained.policy); };
-        const auto ev = cm::evaluate(ts.task->env_factory(), cm::PolicyFactory(make_policy), rollouts, 1000003ull * (j.seed + 1), 1);
-        j.score = ts.meta.reference.score(ev);
-        j.mean_return = ev.mean_return();
-        j.success = ev.success_rate();
-        j.holdout = trained.report.holdout_actions;
-        j.expert = trained.report.expert_actions;
-        j.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tj).count();
+        try {
+          run_job(j);
+        } catch (const std::exception& e) {  // named: which job, then the trainer's own message
+          std::lock_guard<std::mutex> lock(failure_mu);
+          if (!failure)
+            failure = std::make_exception_ptr(std::runtime_error(j.variant + " on " + j.task + " (seed " + std::to_string(j.seed) + "): " + e.what()));
+          next = jobs.size();  // no new jobs; the running ones finish
+          return;
+        }
         const std::size_t k = ++done;
         const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         std::lock_guard<std::mutex> lock(io);
-        std::fprintf(stderr, "[%3zu/%zu] %-16s %-26s seed %d  score %6.3f  return %9.2f  success %.2f  (%.0f s)  ETA %s\n", k, jobs.size(),
-                     j.task.c_str(), j.variant.c_str(), j.seed, j.score, j.mean_return, j.success, j.seconds,
-                     clam::ProgressLog::format_duration(el / double(k) * double(jobs.size() - k)).c_str());
+        std::fprintf(stderr, "[%3zu/%zu] %-16s %-26s seed %d  score %6.3f  return %9.2f  success %.2f  (%.0f s; CPU train %.0f s, eval %.0f s)  ETA %s\n",
+                     k, jobs.size(), j.task.c_str(), j.variant.c_str(), j.seed, j.score, j.mean_return, j.success, j.seconds, j.train_cpu,
+                     j.eval_cpu, clam::ProgressLog::format_duration(el / double(k) * double(jobs.size() - k)).c_str());
       }
     };
     std::vector<std::thread> pool;
     for (int k = 0; k < threads; ++k) pool.emplace_back(worker);
     for (auto& th : pool) th.join();
+    if (failure) std::rethrow_exception(failure);
 
     // ---- outputs ----
     const std::string metric_of_task = "score";
@@ -388,14 +567,40 @@ int main(int argc, char** argv) {
       std::string file = ablation ? "ablation_" + std::to_string(&g - &groups[0]) + ".png" : "chart.png";
       clam::experiment::grouped_bar_chart((out / file).string(), ablation ? g : "normalised return / success rate", "score", labels, series);
     }
-    const std::string header = std::string(ablation ? "Ablations" : "Results") + " (" + scale_name + " scale, " + std::to_string(seeds) +
+    // Coverage of the expert's states per task and regime.
+    std::ostringstream cov_table;
+    {
+      std::ofstream cov(out / "coverage.csv");
+      cov << "task,regime,fraction_within,radius,median_nn\n";
+      cov_table << "\nCoverage of the expert's states (fraction of expert observations whose nearest observation of the set lies within "
+                << coverage_radius << ", RMS over state features of the difference z-scored with D_unlabeled's statistics; median "
+                << "nearest-neighbour distance in brackets)\n\n| regime |";
+      for (const auto& t : tasks) cov_table << ' ' << t << " |";
+      cov_table << "\n|---|";
+      for (std::size_t k = 0; k < tasks.size(); ++k) cov_table << "---|";
+      cov_table << '\n';
+      for (const auto& t : tasks)
+        for (const auto& rc : sets.at(t).coverage)
+          cov << t << ',' << rc.regime << ',' << rc.coverage.fraction_within << ',' << rc.coverage.radius << ',' << rc.coverage.median_nn << '\n';
+      for (std::size_t r = 0; r < sets.at(tasks[0]).coverage.size(); ++r) {
+        cov_table << "| " << sets.at(tasks[0]).coverage[r].regime << " |";
+        for (const auto& t : tasks) {
+          char cell[64];
+          std::snprintf(cell, sizeof cell, " %.2f (%.2f) |", sets.at(t).coverage[r].coverage.fraction_within, sets.at(t).coverage[r].coverage.median_nn);
+          cov_table << cell;
+        }
+        cov_table << '\n';
+      }
+    }
+    const std::string header = std::string(ablation ? "Ablations" : "Results") + " (" + scale_name + " scale, " +
+                               (images ? "64x64 camera frames, " : "") + std::to_string(seeds) +
                                " seeds x " + std::to_string(rollouts) +
                                " rollouts; mean ± standard error over seeds; locomotion: normalised return, manipulation: success rate)\n\n";
-    std::ofstream(out / (ablation ? "ablation_table.md" : "table.md")) << header << table.str();
-    std::cout << '\n' << header << table.str() << '\n';
+    std::ofstream(out / (ablation ? "ablation_table.md" : "table.md")) << header << table.str() << cov_table.str();
+    std::cout << '\n' << header << table.str() << cov_table.str() << '\n';
     const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::cout << "wrote " << (out / (ablation ? "ablation.csv" : "results.csv")).string() << ", " << (out / "decoding.csv").string() << ", "
-              << (out / (ablation ? "ablation_table.md" : "table.md")).string() << " and chart(s) in " << out.string() << " ("
+              << (out / (ablation ? "ablation_table.md" : "table.md")).string() << ", " << (out / "coverage.csv").string() << " and chart(s) in " << out.string() << " ("
               << clam::ProgressLog::format_duration(total) << " of training and evaluation)\n";
     return 0;
   });
