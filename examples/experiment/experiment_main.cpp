@@ -48,11 +48,18 @@ namespace {
 const std::vector<std::string> kStateMethods = {"bc", "lapo", "lapa", "dynamo", "vpt", "clam-mlp", "bc-expert"};
 const std::vector<std::string> kImageMethods = {"bc", "vpt", "lapo-vivit", "lapa-vivit", "dynamo", "clam-vivit", "bc-expert"};
 constexpr cm::FrameSize kImageFrames{64, 64};
-// The tasks of the small image scale (all six at --scale paper or with --tasks).
-const std::vector<std::string> kImageSmallTasks = {"reach-block", "push-button", "close-microwave", "place-in-bin", "hopper", "halfcheetah"};
+// The image run's tasks: arm tasks, as the paper's image experiments are its MetaWorld
+// manipulation tasks; place-in-bin joins them at the paper scale (hopper, halfcheetah with --tasks).
+const std::vector<std::string> kImageSmallTasks = {"reach-block", "push-button", "close-microwave"};
+const std::vector<std::string> kImagePaperTasks = {"reach-block", "push-button", "close-microwave", "place-in-bin"};
+// Labelled trajectories of the image run: the paper's image figure gives every method 100.
+constexpr int kImageLabeledEpisodes = 100;
 // What the small image scale gives up against the paper to fit 60 minutes on 2 cores
 // (docs/experiments.md, "Image experiment", has the measured job times behind it).
-const char* kImageBudgetCut = "IMAGE_BUDGET_CUT";
+const char* kImageBudgetCut =
+    "three arm tasks (place-in-bin, which no method solves on states at the state budget, and its 150-step episodes left "
+    "out), 800 stage-1 and 500 policy / IDM updates at batch 32 (the paper: 500k), ST-ViViT 64 wide with 2 + 2 blocks and "
+    "an ACT policy 64 wide with one layer (StVivitSizes::small, ActPolicySizes::small)";
 
 std::string join(const std::vector<std::string>& v) {
   std::string out;
@@ -122,8 +129,8 @@ Scale make_image_scale(const std::string& name) {
     m.sizes.idm_hidden = m.sizes.fdm_hidden = {128, 128};
     m.sizes.context = 1;
     m.act_policy = clam::ActPolicySizes::small();
-    m.lam_steps = 1000;
-    m.idm_steps = m.policy_steps = 1000;
+    m.lam_steps = 800;
+    m.idm_steps = m.policy_steps = 500;
     m.batch_size = 32;
   } else if (name == "paper") {
     s.data = cm::DataConfig::paper();
@@ -137,6 +144,7 @@ Scale make_image_scale(const std::string& name) {
     throw clam::tools::UsageError("--scale must be small or paper (got '" + name + "')");
   }
   s.data.frames = kImageFrames;
+  s.data.labeled_episodes = kImageLabeledEpisodes;
   return s;
 }
 
@@ -255,7 +263,7 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"small", "paper"}));
   app.add_option("--obs", obs_kind, "states, or images (64x64 camera frames, ACT image policies, rendered closed-loop evaluation)")
       ->check(CLI::IsMember({"states", "images"}));
-  app.add_option("--tasks", tasks_opt, "comma-separated tasks (default: all; images at the small scale: " + join(kImageSmallTasks) + "; see --list)");
+  app.add_option("--tasks", tasks_opt, "comma-separated tasks (default: all; images: " + join(kImageSmallTasks) + ", at --scale paper also place-in-bin; see --list)");
   app.add_option("--methods", methods_opt,
                  "comma-separated methods (default: " + join(kStateMethods) + "; also clam-transformer, clam-mlp-nojt, vq-jt; images: " +
                      join(kImageMethods) + "; see --list)");
@@ -335,8 +343,8 @@ int main(int argc, char** argv) {
     if (!tasks_opt.empty()) {
       tasks = split(tasks_opt);
       for (const auto& t : tasks) cm::make_task(t);  // validates names
-    } else if (images && scale_name == "small") {
-      tasks = kImageSmallTasks;
+    } else if (images) {
+      tasks = scale_name == "paper" ? kImagePaperTasks : kImageSmallTasks;
     } else {
       for (const auto& t : cm::task_names())
         if (!ablation || !cm::is_locomotion(t)) tasks.push_back(t);
