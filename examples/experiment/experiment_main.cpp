@@ -57,9 +57,11 @@ constexpr int kImageLabeledEpisodes = 100;
 // What the small image scale gives up against the paper to fit 60 minutes on 2 cores
 // (docs/experiments.md, "Image experiment", has the measured job times behind it).
 const char* kImageBudgetCut =
-    "three arm tasks (place-in-bin, which no method solves on states at the state budget, and its 150-step episodes left "
-    "out), 800 stage-1 and 500 policy / IDM updates at batch 32 (the paper: 500k), ST-ViViT 64 wide with 2 + 2 blocks and "
-    "an ACT policy 64 wide with one layer (StVivitSizes::small, ActPolicySizes::small)";
+    "  - three arm tasks: place-in-bin, which no method solves on states at the state budget, and\n"
+    "    its 150-step episodes left out (--tasks adds it);\n"
+    "  - 800 stage-1 and 500 policy / IDM updates at batch 32 (the paper: 500k);\n"
+    "  - ST-ViViT 64 wide with 2 + 2 blocks, an ACT policy 64 wide with one layer\n"
+    "    (StVivitSizes::small, ActPolicySizes::small).\n";
 
 std::string join(const std::vector<std::string>& v) {
   std::string out;
@@ -76,8 +78,8 @@ coverage.csv (ablation: ablation.csv, ablation_table.md, ablation_*.png, coverag
 --obs images: every method on 64x64 RGB frames of the task camera (data with frames.npy under
 runs/data/<scale>-frames64), the ACT-style image policy for all, the closed-loop evaluation
 rendering the camera every step. Methods: )" +
-         join(kImageMethods) + ". The small image scale fits 60 minutes from a clean clone on 2 cores: " + kImageBudgetCut +
-         R"(. --scale paper keeps the paper's sizes (ST-ViViT 256 wide, 3 + 3 blocks; ACT 512 wide, 3 layers).
+         join(kImageMethods) + ".\nThe small image scale fits 60 minutes from a clean clone on 2 cores; the budget cut:\n" + kImageBudgetCut +
+         R"(--scale paper keeps the paper's sizes (ST-ViViT 256 wide, 3 + 3 blocks; ACT 512 wide, 3 layers).
 
 Coverage (coverage.csv, table.md): per task, the fraction of expert observations whose nearest
 D_labeled (and, for reference, D_unlabeled) observation lies within --coverage-radius, and the
@@ -350,6 +352,8 @@ int main(int argc, char** argv) {
         if (!ablation || !cm::is_locomotion(t)) tasks.push_back(t);
     }
     const std::vector<std::string> methods = !methods_opt.empty() ? split(methods_opt) : images ? kImageMethods : kStateMethods;
+    if (tasks.empty()) throw clam::tools::UsageError("--tasks: no task named in '" + tasks_opt + "'");
+    if (methods.empty()) throw clam::tools::UsageError("--methods: no method named in '" + methods_opt + "'");
     for (const auto& m : methods) clam::method_info(m);
     fs::create_directories(out);
 
