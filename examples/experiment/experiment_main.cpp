@@ -486,9 +486,17 @@ int main(int argc, char** argv) {
       j.expert = trained.report.expert_actions;
       j.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tj).count();
     };
+    // Run order: the first job of every variant, then the rest, so that a method that refuses the
+    // data (e.g. a state-only trainer given frames) stops the run within minutes; the outputs keep
+    // the order of `jobs`.
+    std::vector<std::size_t> order;
+    for (std::size_t i = 0; i < jobs.size(); ++i)
+      if (i == 0 || jobs[i].variant != jobs[i - 1].variant) order.push_back(i);
+    for (std::size_t i = 0; i < jobs.size(); ++i)
+      if (!(i == 0 || jobs[i].variant != jobs[i - 1].variant)) order.push_back(i);
     auto worker = [&] {
-      for (std::size_t i; (i = next.fetch_add(1)) < jobs.size();) {
-        Job& j = jobs[i];
+      for (std::size_t n; (n = next.fetch_add(1)) < jobs.size();) {
+        Job& j = jobs[order[n]];
         try {
           run_job(j);
         } catch (const std::exception& e) {  // named: which job, then the trainer's own message

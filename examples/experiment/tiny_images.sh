@@ -33,6 +33,11 @@ grep -q "(cached)" "$work/second.txt"
 # A method the registry does not know is its named error, before any work.
 if "$exe" "${tiny[@]}" --methods bc,no-such-method --out "$work/out3" > "$work/bad.txt" 2>&1; then exit 1; fi
 grep -q "unknown method 'no-such-method' (known: " "$work/bad.txt"
+# A trainer that refuses frames (a state-only method) stops the run with its named error, not a crash.
+set +e
+"$exe" "${tiny[@]}" --methods bc,clam-mlp --out "$work/out5" > "$work/bad3.txt" 2>&1; rc=$?
+set -e
+[ $rc -eq 1 ] && grep -q "error: clam-mlp on reach-block (seed 0): .*64x64x3 uint8 frames" "$work/bad3.txt"
 # The ablations are state-only: a usage error.
 set +e
 "$exe" --obs images --ablation --out "$work/out4" > "$work/bad2.txt" 2>&1; rc=$?
