@@ -18,7 +18,12 @@ endif()
 # The coverage measurement (coverage.hpp) on hand-made sets.
 if(CLAM_BUILD_TESTS)
   find_package(doctest REQUIRED)
-  add_executable(test_experiment_coverage coverage_tests.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
+  if(TARGET clam_doctest_main)  # doctest's main compiled once for all tests, where the top level has it
+    add_executable(test_experiment_coverage coverage_tests.cpp)
+    target_link_libraries(test_experiment_coverage PRIVATE clam_doctest_main)
+  else()
+    add_executable(test_experiment_coverage coverage_tests.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
+  endif()
   target_include_directories(test_experiment_coverage PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(test_experiment_coverage PRIVATE clam::clam clam_dev_flags doctest::doctest)
   add_test(NAME experiment_coverage COMMAND test_experiment_coverage)
