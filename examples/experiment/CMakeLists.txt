@@ -9,4 +9,22 @@ target_include_directories(clam_experiment PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} $
 if(CLAM_BUILD_TESTS)
   add_test(NAME experiment_tiny_end_to_end
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tiny_run.sh $<TARGET_FILE:clam_experiment> ${CMAKE_CURRENT_BINARY_DIR}/tiny)
+  # The same on 64x64 camera frames (--obs images); skipped (77) where EGL is missing.
+  add_test(NAME experiment_images_tiny_end_to_end
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tiny_images.sh $<TARGET_FILE:clam_experiment> ${CMAKE_CURRENT_BINARY_DIR}/tiny-images)
+  set_tests_properties(experiment_images_tiny_end_to_end PROPERTIES SKIP_RETURN_CODE 77)
+endif()
+
+# The coverage measurement (coverage.hpp) on hand-made sets.
+if(CLAM_BUILD_TESTS)
+  find_package(doctest REQUIRED)
+  if(TARGET clam_doctest_main)  # doctest's main compiled once for all tests, where the top level has it
+    add_executable(test_experiment_coverage coverage_tests.cpp)
+    target_link_libraries(test_experiment_coverage PRIVATE clam_doctest_main)
+  else()
+    add_executable(test_experiment_coverage coverage_tests.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
+  endif()
+  target_include_directories(test_experiment_coverage PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(test_experiment_coverage PRIVATE clam::clam clam_dev_flags doctest::doctest)
+  add_test(NAME experiment_coverage COMMAND test_experiment_coverage)
 endif()
