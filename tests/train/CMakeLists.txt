@@ -1,3 +1,4 @@
 clam_add_test(test_train_methods methods.cpp)
 clam_add_test(test_train_act_methods act_methods.cpp)
 clam_add_test(test_train_vivit_methods vivit_methods.cpp)
+clam_add_test(test_train_image_baselines image_baselines.cpp)

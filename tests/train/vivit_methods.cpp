@@ -12,44 +12,13 @@
 #include <filesystem>
 #include <numeric>
 
-#include "support/moving_square_video.hpp"
+#include "support/tiny_image_methods.hpp"
 
 using namespace clam;
 
 namespace {
-struct Video {
-  test::MovingSquareVideo v{.size = 16, .square = 5, .speed = 2, .distractor = 0, .length = 12};
-  Rng rng{5};
-  TrajectoryDataset<float> unl = v.make(12, rng).without_actions(), lab = v.make(6, rng), held = v.make(3, rng), expert = v.make(4, rng);
-  MethodData view() const { return {&unl, &lab, &expert, &held}; }
-};
-MethodConfig tiny(const std::string& m) {
-  MethodConfig c;
-  c.method = m;
-  c.sizes.latent_dim = 4;
-  c.sizes.decoder_embedding = c.sizes.policy_embedding = 16;
-  c.sizes.decoder_hidden = {16};
-  c.sizes.policy_hidden = {16};
-  c.vivit.patch = 8;
-  c.vivit.dim = 16;
-  c.vivit.heads = 2;
-  c.vivit.ff_dim = 32;
-  c.vivit.encoder_layers = c.vivit.decoder_layers = 1;
-  c.vivit.dropout = 0.0;
-  c.beta = kImageDecoderLossWeight;
-  c.policy = PolicyKind::act;  // the policy family on frames (an MLP policy on frames is refused)
-  c.act_policy = ActPolicySizes::small();
-  c.act_policy.dim = 16;
-  c.act_policy.heads = 2;
-  c.act_policy.ff_dim = 32;
-  c.act_policy.layers = 1;
-  c.act_policy.encoder_channels = {4, 8};
-  c.lam_steps = 6;
-  c.idm_steps = c.policy_steps = 4;
-  c.batch_size = 8;
-  c.log.quiet = true;
-  return c;
-}
+using Video = test::TinyVideo;  // support/tiny_image_methods.hpp, shared with image_baselines.cpp
+MethodConfig tiny(const std::string& m) { return test::tiny_image_method(m); }
 }  // namespace
 
 TEST_CASE("clam-vivit and lapo-vivit: ST-ViViT backbone in the registry, lam.ckpt round trip") {

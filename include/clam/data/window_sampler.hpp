@@ -67,6 +67,14 @@ class WindowSampler {
   void gather(std::span<const Index> ids, Mat<T>& windows, Mat<T>* actions = nullptr) const {
     gather_shifted(ids, windows, actions, nullptr);
   }
+  // The same with window j's frames shifted by shifts[j] (one per id), for a trainer that draws
+  // its own batches (WindowBatches, train/policy_batches.hpp).
+  void gather(std::span<const Index> ids, Mat<T>& windows, Mat<T>* actions, std::span<const FrameShift> shifts) const {
+    if (shifts.size() != ids.size())
+      throw ShapeError("WindowSampler::gather: " + std::to_string(shifts.size()) + " shifts for " + std::to_string(ids.size()) + " windows");
+    if (!data_->is_image()) throw ConfigError("WindowSampler::gather: shifted windows need image frames (the data set holds " + data_->describe_observations() + ")");
+    gather_shifted(ids, windows, actions, shifts.data());
+  }
 
   // The next `n` windows of a seeded shuffled pass; a new permutation starts each epoch.
   void next_batch(Index n, Mat<T>& windows, Mat<T>* actions = nullptr) {

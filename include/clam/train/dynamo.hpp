@@ -4,9 +4,14 @@
 // trained on D_unlabeled to predict the NEXT EMBEDDING: L = 1 - cos(e_hat_{t+1}, sg(e_{t+1}))
 // + cov_weight * sum of squared off-diagonal entries of the embedding covariance over FEATURES
 // (the reference release took it over samples, a known defect) / dim. A BC head is then trained
-// on frozen embeddings of D_labeled (see methods.hpp).
+// on frozen embeddings of D_labeled (train/methods/pretraining.hpp).
+// The data are state vectors or uint8 image frames: each step gathers its o_t, o_{t+1} pairs from
+// the data set (WindowSampler, frames converted batch by batch), so any encoder whose input is
+// one observation (an MLP, an IMPALA CNN over H*W*C pixels) trains here.
 #include <cstdint>
 #include <string>
+
+#include "../core/error.hpp"
 
 #include "../core/network.hpp"
 #include "../data/window_sampler.hpp"
@@ -44,8 +49,10 @@ class DynamoPretrainer {
   DynamoPretrainer(Network<Enc>& enc, Network<IdmNet>& idm, Network<FdmNet>& fdm, const TrajectoryDataset<T>& unlabeled, Config cfg)
       : enc_(&enc), idm_(&idm), fdm_(&fdm), cfg_(std::move(cfg)), sampler_(unlabeled, 0, cfg_.seed + 11),
         oe_(cfg_.optim), oi_(cfg_.optim), of_(cfg_.optim), rng_(cfg_.seed + 12) {
-    const Index D = unlabeled.obs_dim(), E = enc.out_features();
-    if (enc.in_features() != D) throw ConfigError("DynamoPretrainer: encoder input must be obs_dim");
+    const Index E = enc.out_features();
+    if (enc.in_features() != unlabeled.obs_dim())
+      throw DataError("DynamoPretrainer: the encoder reads " + std::to_string(enc.in_features()) + " inputs, the unlabelled set holds " +
+                      unlabeled.describe_observations() + " (" + std::to_string(unlabeled.obs_dim()) + " values each)");
     if (idm.in_features() != 2 * E) throw ConfigError("DynamoPretrainer: IDM input must be 2 x embedding");
     if (fdm.in_features() != E + idm.out_features() || fdm.out_features() != E)
       throw ConfigError("DynamoPretrainer: FDM must map [embedding, latent] -> embedding");

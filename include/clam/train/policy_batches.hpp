@@ -4,7 +4,10 @@
 //   ChunkBatches   observations o_t gathered from their data sets at batch time (state vectors
 //                  copied, uint8 frames converted by FrameStore: the corpus never exists as
 //                  floats) with chunk targets y_t .. y_{t+k-1} and a mask of the steps that
-//                  exist, for ACT-style policies (models/act_policy.hpp).
+//                  exist, for ACT-style policies (models/act_policy.hpp);
+//   WindowBatches  windows o_{t-H} .. o_{t+1} of one data set gathered per batch (WindowSampler:
+//                  frames converted from uint8, optionally random-shifted) with their actions
+//                  a_t, for inverse dynamics models on images (VPT's supervised IDM).
 // Chunks at the end of an episode (chunk_targets_masked): a step past the episode's last
 // transition repeats the last target (so an open-loop chunk ends by holding it) and is masked
 // out of the loss, as ACT's is_pad does; the mask has one entry per step, repeated over the
@@ -138,6 +141,43 @@ class ChunkBatches {
   std::vector<const TrajectoryDataset<T>*> sets_;
   std::vector<Ref> refs_;
   Mat<T> targets_, mask_;
+};
+
+// The windows of every transition of `data` (which must outlive this object) as inputs and their
+// actions a_t as targets, gathered when a batch is drawn. With random shift (image data) window j
+// of the k-th gather() is shifted by shift.draw(seed, k, j), all its frames alike: the shifts
+// follow the sequence of batches a trainer draws, so a run is repeated exactly by the same
+// trainer and seed. gather() is const for SupervisedTrainer; the batch count is the one mutable.
+template <class T>
+class WindowBatches {
+ public:
+  WindowBatches(const TrajectoryDataset<T>& data, Index context, RandomShift shift = {}, std::uint64_t seed = 0)
+      : sampler_(data, context, seed, shift), shift_(shift), seed_(seed) {
+    if (!data.has_actions()) throw DataError("WindowBatches: the data set has no actions to fit (" + data.describe_observations() + ")");
+  }
+  Index size() const { return sampler_.size(); }
+  Index input_rows() const { return sampler_.window_rows(); }
+  Index target_rows() const { return sampler_.data().act_dim(); }
+  bool masked() const { return false; }
+  const WindowSampler<T>& sampler() const { return sampler_; }
+
+  void gather(std::span<const Index> ids, Mat<T>& x, Mat<T>& y, Mat<T>*) const {
+    if (!shift_.enabled()) {
+      sampler_.gather(ids, x, &y);
+      return;
+    }
+    shifts_.resize(ids.size());
+    for (std::size_t j = 0; j < ids.size(); ++j) shifts_[j] = shift_.draw(seed_, batches_, static_cast<std::int64_t>(j));
+    ++batches_;
+    sampler_.gather(ids, x, &y, shifts_);
+  }
+
+ private:
+  WindowSampler<T> sampler_;
+  RandomShift shift_;
+  std::uint64_t seed_;
+  mutable std::int64_t batches_ = 0;
+  mutable std::vector<FrameShift> shifts_;
 };
 
 }  // namespace clam

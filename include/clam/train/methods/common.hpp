@@ -7,6 +7,7 @@
 #include <memory>
 #include <numeric>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -140,15 +141,50 @@ inline TrainedPolicy bc_policy(const MethodConfig& m, const Mat<F>& obs, const M
   return wrap(std::make_unique<RuntimePolicy<Net>>(direct_spec<RuntimePolicy<Net>>(s), on, an, std::move(pol)), std::move(r));
 }
 
-// Decoded-action score in raw units for windows of a raw data set.
+// Samples per evaluation batch: a window of three 64x64x3 frames is 147 kB as floats, so image
+// sets are gathered 128 windows at a time (19 MB), state sets 1024 (predict()'s batch, so state
+// results are those of one predict() over every column, bitwise).
+inline Index eval_batch(const TrajectoryDataset<F>& d) { return d.is_image() ? 128 : 1024; }
+
+// predict(x) for the samples 0 .. n - 1, `batch` at a time: gather(ids, x) fills x with the
+// inputs of samples `ids`; the outputs are the columns of the result. Nothing of the whole set
+// but the outputs exists at once (image frames are converted batch by batch).
+template <class Gather, class Predict>
+Mat<F> predict_in_batches(Index n, Index batch, Gather&& gather, Predict&& predict) {
+  Mat<F> out, x;
+  std::vector<Index> ids;
+  for (Index first = 0; first < n; first += batch) {
+    const Index b = std::min(batch, n - first);
+    ids.resize(static_cast<std::size_t>(b));
+    std::iota(ids.begin(), ids.end(), first);
+    gather(std::span<const Index>(ids), x);
+    const Mat<F> y = predict(static_cast<const Mat<F>&>(x));
+    if (first == 0) out.resize(y.rows(), n);
+    out.middleCols(first, b) = y;
+  }
+  return out;
+}
+// predict(windows) for every window o_{t-H} .. o_{t+1} of d (WindowSampler order), with the
+// windows' actions a_t in `actions` when given.
+template <class Predict>
+Mat<F> predict_windows(const TrajectoryDataset<F>& d, Index context, Predict&& predict, Mat<F>* actions = nullptr) {
+  const WindowSampler<F> s(d, context);
+  if (actions) actions->resize(d.act_dim(), s.size());
+  Mat<F> a;
+  return predict_in_batches(s.size(), eval_batch(d), [&](std::span<const Index> ids, Mat<F>& x) {
+    s.gather(ids, x, actions ? &a : nullptr);
+    if (actions) actions->middleCols(ids.front(), a.cols()) = a;
+  }, predict);
+}
+
+// Decoded-action score in raw units for windows of a raw data set, gathered batch by batch.
 template <class Fn>
 std::optional<RegressionScore> score_actions(const TrajectoryDataset<F>* raw, const Normalizer<F>& on, const Normalizer<F>& an, Index context,
                                              Fn&& predict_normalised) {
   if (!raw || !raw->has_actions() || raw->num_transitions() == 0) return std::nullopt;
   const auto d = normalized(*raw, on, nullptr);
-  Mat<F> w, a;
-  transitions(d, context, w, nullptr, &a);
-  Mat<F> pred = predict_normalised(w);
+  Mat<F> a;
+  Mat<F> pred = predict_windows(d, context, predict_normalised, &a);
   an.denormalize(pred);
   return regression_score(pred, a);
 }
