@@ -1,7 +1,7 @@
 // The ACT-style policy family of the methods (MethodConfig::policy = act): chunk targets and
-// masks at episode ends by hand, the masked loss ignores padded steps, every method that supports
-// it trains with it and its policy file reloads and acts bitwise, the ones that do not say so,
-// and a tiny image BC on a synthetic moving-square video learns the expert's actions.
+// masks at episode ends by hand, the masked loss ignores padded steps, every method trains with it
+// (DynaMo: the ACT state policy on its frozen encoder's embedding) and its policy file reloads and
+// acts bitwise, and a tiny image BC on a synthetic moving-square video learns the expert's actions.
 #include <clam/data/linear_system.hpp>
 #include <clam/train/methods.hpp>
 #include <doctest/doctest.h>
@@ -123,21 +123,24 @@ MethodConfig small_act(const std::string& m) {
 }
 }  // namespace
 
-TEST_CASE("policy = act: every method that has it trains an ACT policy whose file reloads and acts bitwise") {
+TEST_CASE("policy = act: every method trains an ACT policy whose file reloads and acts bitwise") {
   const Data d;
   for (const auto& info : method_list()) {
     INFO(info.name);
     if (info.props.uses_lam() && info.props.backbone == Backbone::st_vivit) continue;  // image data: tests/train/vivit_methods.cpp
-    if (info.name == "dynamo") {
-      CHECK_THROWS_WITH_AS(train_method(small_act(info.name), d.view()), doctest::Contains("policy = act"), ConfigError);
-      continue;
-    }
     auto t = train_method(small_act(info.name), d.view());
     REQUIRE(t.policy);
     const std::string path = (std::filesystem::temp_directory_path() / ("clam_act_method_" + info.name + ".ckpt")).string();
     t.save(path);
     const Checkpoint ck = Checkpoint::read(path);
-    CHECK(ck.meta("policy.config.0.type") == "state_tokens");
+    if (info.name == "dynamo") {  // its frozen MLP encoder, then the state ACT policy on the embedding
+      CHECK(ck.meta("policy.config.0.type") == "mlp/leaky_relu");
+      CHECK(ck.meta("policy.config.0.out") == std::to_string(small_act(info.name).dynamo_embedding));
+      CHECK(ck.meta("policy.config.1.0.type") == "state_tokens");
+      CHECK(ck.meta("policy.config.1.1.type") == "act_policy_head");
+    } else {
+      CHECK(ck.meta("policy.config.0.type") == "state_tokens");
+    }
     CHECK(ck.meta("chunk") == "5");
     const auto loaded = load_method_policy(path);
     std::filesystem::remove(path);

@@ -15,7 +15,6 @@
 #include <filesystem>
 #include <numeric>
 
-#include "support/sanitizers.hpp"
 #include "support/tiny_image_methods.hpp"
 
 using namespace clam;
@@ -202,7 +201,7 @@ TEST_CASE("VPT's ST-ViViT IDM recovers the moving square's actions from pixels (
   c.vivit.dim = 32;
   c.vivit.heads = 4;
   c.vivit.ff_dim = 64;
-  c.idm_steps = test::kSanitized ? 150 : 300;
+  c.idm_steps = 700;  // about 1.4 s in Release; 300 steps reach only 0.6 - 0.9 depending on the data seed
   c.batch_size = 16;
   c.policy_lr = 1e-3;
   c.policy_steps = 1;  // the policy is not what this test measures
@@ -212,5 +211,5 @@ TEST_CASE("VPT's ST-ViViT IDM recovers the moving square's actions from pixels (
   REQUIRE(t.report.holdout_actions);
   std::printf("vpt on 16x16x3 frames: ST-ViViT IDM held-out R^2 %.3f (%lld steps of batch %lld, %.1f s)\n", t.report.holdout_actions->r2,
               static_cast<long long>(c.idm_steps), static_cast<long long>(c.batch_size), secs);
-  CHECK(t.report.holdout_actions->r2 > 0.8);
+  CHECK(t.report.holdout_actions->r2 > 0.85);  // 0.941 - 0.967 measured over data seeds 1, 2, 3, 5, 6, 7
 }

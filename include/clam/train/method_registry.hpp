@@ -29,12 +29,12 @@ inline const std::vector<MethodInfo>& method_list() {
   };
   static const std::vector<MethodInfo> m = {
       {"bc", "BC on the labelled (non-expert) set only (BC-AL)", {.needs_labeled = true}, train_bc},
-      {"vpt", "supervised IDM on D_labeled labels the expert set; BC", {.needs_labeled = true, .needs_expert = true}, train_vpt},
+      {"vpt", "supervised IDM on D_labeled (MLP; on frames the ST-ViViT IDM) labels the expert set; BC", {.needs_labeled = true, .needs_expert = true}, train_vpt},
       {"lapo", "VQ latent actions, decoder trained afterwards (no joint training)", with(lam, LatentKind::vector_quantized, false),
        train_latent},
       {"lapa", "VQ LAM pretraining, latent policy pretraining, action head fine-tuned on D_labeled",
        with(lam, LatentKind::vector_quantized, false, Backbone::mlp, false), train_lapa},
-      {"dynamo", "encoder pretrained by next-embedding prediction; BC on frozen embeddings of D_labeled",
+      {"dynamo", "encoder (MLP; on frames the IMPALA CNN) pretrained by next-embedding prediction; BC on frozen embeddings of D_labeled",
        {.needs_unlabeled = true, .needs_labeled = true}, train_dynamo},
       {"clam-mlp", "continuous latent actions + joint action-decoder training (CLAM)", with(lam, LatentKind::continuous, true), train_latent},
       {"clam-transformer", "CLAM with Transformer IDM and FDM (frames as tokens); MLP decoder and policy",
