@@ -4,7 +4,10 @@
 // frame and reload from their files acting bitwise alike; VPT's IDM learns the video's actions
 // from pixels. The batch sources underneath: WindowBatches (windows gathered per batch, random
 // shift moving a window's frames together) and predict_windows (scores and labels batch by
-// batch, state results bitwise those of one pass).
+// batch, state results bitwise those of one pass). DynaMo's composed run-time policies (its
+// encoder, then the ACT state policy) act without allocating.
+#include "support/noalloc.hpp"  // first: it sets up Eigen's allocation guard
+
 #include <clam/data/linear_system.hpp>
 #include <clam/train/methods.hpp>
 #include <doctest/doctest.h>
@@ -212,4 +215,32 @@ TEST_CASE("VPT's ST-ViViT IDM recovers the moving square's actions from pixels (
   std::printf("vpt on 16x16x3 frames: ST-ViViT IDM held-out R^2 %.3f (%lld steps of batch %lld, %.1f s)\n", t.report.holdout_actions->r2,
               static_cast<long long>(c.idm_steps), static_cast<long long>(c.batch_size), secs);
   CHECK(t.report.holdout_actions->r2 > 0.85);  // 0.941 - 0.967 measured over data seeds 1, 2, 3, 5, 6, 7
+}
+
+TEST_CASE("DynaMo's composed run-time policies (encoder, then the state ACT policy) act without allocating") {
+  const test::TinyVideo d;
+  auto image = train_method(test::tiny_image_method("dynamo"), d.view());
+  LinearSystem sys(42);
+  const auto unl = sys.episodes(10, 20, 1, false), lab = sys.episodes(4, 20, 2, true);
+  auto sc = test::tiny_image_method("dynamo");
+  sc.sizes.idm_hidden = sc.sizes.fdm_hidden = {16};
+  auto state = train_method(sc, {&unl, &lab, nullptr, nullptr});
+  REQUIRE_FALSE(state.policy->takes_frames());
+  std::vector<std::uint8_t> frame(d.expert.frames().frame(0), d.expert.frames().frame(0) + 16 * 16 * 3);
+  std::vector<float> o(8, 0.5f), a(2), b(3);
+  image.policy->act(std::span<const std::uint8_t>(frame), std::span<float>(a));
+  state.policy->act(std::span<const float>(o), std::span<float>(b));
+  const noalloc::Counts c = noalloc::guarded([&] {
+    for (int k = 0; k < 12; ++k) {
+      frame[static_cast<std::size_t>(k * 31) % frame.size()] ^= 0x5a;
+      o[static_cast<std::size_t>(k % 8)] += 0.25f;
+      image.policy->act(std::span<const std::uint8_t>(frame), std::span<float>(a));
+      state.policy->act(std::span<const float>(o), std::span<float>(b));
+    }
+  });
+  CHECK(c.news == 0);
+  CHECK(c.mallocs == 0);
+  CHECK(c.eigen == 0);
+  CHECK(std::isfinite(a[0]));
+  CHECK(std::isfinite(b[0]));
 }
