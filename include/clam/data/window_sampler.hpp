@@ -72,7 +72,8 @@ class WindowSampler {
   void gather(std::span<const Index> ids, Mat<T>& windows, Mat<T>* actions, std::span<const FrameShift> shifts) const {
     if (shifts.size() != ids.size())
       throw ShapeError("WindowSampler::gather: " + std::to_string(shifts.size()) + " shifts for " + std::to_string(ids.size()) + " windows");
-    if (!data_->is_image()) throw ConfigError("WindowSampler::gather: shifted windows need image frames (the data set holds " + data_->describe_observations() + ")");
+    if (!data_->is_image())
+      throw ConfigError("WindowSampler::gather: shifted windows need image frames (the data set holds " + data_->describe_observations() + ")");
     gather_shifted(ids, windows, actions, shifts.data());
   }
 

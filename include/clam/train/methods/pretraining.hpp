@@ -55,7 +55,8 @@ Mat<F> embed(const Network<Enc>& enc, const TrajectoryDataset<F>& d, const std::
       static_cast<Index>(columns.size()), eval_batch(d),
       [&](std::span<const Index> ids, Mat<F>& x) {
         ensure_shape(x, d.obs_dim(), static_cast<Index>(ids.size()));
-        for (std::size_t j = 0; j < ids.size(); ++j) d.observation(columns[static_cast<std::size_t>(ids[j])], x.col(static_cast<Index>(j)).data());
+        for (std::size_t j = 0; j < ids.size(); ++j)
+          d.observation(columns[static_cast<std::size_t>(ids[j])], x.col(static_cast<Index>(j)).data());
       },
       [&](const Mat<F>& x) { return predict(enc, x); });
 }
