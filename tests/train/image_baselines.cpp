@@ -121,6 +121,31 @@ TEST_CASE("predict_windows: image windows batch by batch give one pass's result;
   CHECK(std::memcmp(by_batch.data(), one_pass.data(), sizeof(float) * std::size_t(one_pass.size())) == 0);
 }
 
+TEST_CASE("DynamoPretrainer draws frame pairs per batch for an image encoder; an encoder of the wrong width is a DataError naming the data") {
+  const test::TinyVideo d;
+  using Enc = ImpalaEncoder<float>;
+  using Net = MlpNet<float>;
+  Enc::Config ec;
+  ec.height = ec.width = 16;
+  ec.stage_channels = {4};
+  ec.blocks = 0;
+  ec.out = 8;
+  Network<Enc> enc(ec, 1);
+  Network<Net> idm(mlp_config<float>(16, {8}, 2, 0.2), 2), fdm(mlp_config<float>(10, {8}, 8, 0.2), 3);
+  DynamoPretrainer<Enc, Net, Net>::Config dc;
+  dc.steps = 3;
+  dc.batch_size = 4;
+  dc.log.quiet = true;
+  const Vec<float> before = enc.params().value_vector();  // a copy
+  CHECK(std::isfinite(DynamoPretrainer<Enc, Net, Net>(enc, idm, fdm, d.unl, dc).run()));
+  CHECK(enc.params().value_vector() != before);  // the CNN was trained from the frames
+  Network<Net> state_enc(mlp_config<float>(8, {8}, 8, 0.2), 4);
+  DynamoPretrainer<Net, Net, Net>::Config sc;
+  sc.log.quiet = true;
+  CHECK_THROWS_WITH_AS((DynamoPretrainer<Net, Net, Net>(state_enc, idm, fdm, d.unl, sc)),
+                       doctest::Contains("the encoder reads 8 inputs, the unlabelled set holds 16x16x3 uint8 frames"), DataError);
+}
+
 namespace {
 // Trains m, checks that its run-time policy takes frames and that the file reloads acting
 // bitwise alike on a few frames; returns the checkpoint's metadata.
