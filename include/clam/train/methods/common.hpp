@@ -1,8 +1,10 @@
 #pragma once
 // What the methods' trainers (latent.hpp, supervised.hpp, pretraining.hpp) share: normalisation
 // statistics and normalised copies of the data, the optimizer and trainer configurations built
-// from MethodConfig, the transitions of a data set as matrices, decoded-action scores, and the
-// direct (o -> a) run-time policy every BC-style method ends with.
+// from MethodConfig, the transitions of a (state) data set as matrices, predictions over every
+// window of a data set gathered batch by batch (predict_windows: image frames are never
+// converted as a whole), decoded-action scores, and the direct (o -> a) run-time policy every
+// BC-style method ends with.
 #include <algorithm>
 #include <memory>
 #include <numeric>
