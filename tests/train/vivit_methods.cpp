@@ -122,11 +122,50 @@ TEST_CASE("clam-vivit and lapo-vivit: ST-ViViT backbone in the registry, lam.ckp
   }
 }
 
+TEST_CASE("lapa-vivit: LAPA's recipe on the ST-ViViT backbone with the ACT image policy; its file acts bitwise alike") {
+  const MethodInfo& info = method_info("lapa-vivit");
+  CHECK(info.props.backbone == Backbone::st_vivit);
+  CHECK(info.props.quantised());
+  CHECK_FALSE(info.props.joint);
+  CHECK_FALSE(info.props.saves_lam);  // LAPA's result is the fine-tuned policy; its LAM is not a product
+  CHECK((info.train == method_info("lapa").train));
+  const Video d;
+  auto t = train_method(tiny("lapa-vivit"), d.view());
+  REQUIRE(t.policy);
+  CHECK_FALSE(t.save_model);
+  REQUIRE(t.policy->takes_frames());
+  const std::string path = (std::filesystem::temp_directory_path() / "clam_lapa_vivit_policy.ckpt").string();
+  t.save(path);
+  const Checkpoint ck = Checkpoint::read(path);
+  CHECK(ck.meta("has_decoder") == "0");  // a direct policy o -> a, as LAPA's is
+  CHECK(ck.meta("policy.config.0.type") == "impala_encoder");
+  CHECK(ck.meta("frame_height") == "16");
+  auto loaded = load_method_policy(path);
+  std::filesystem::remove(path);
+  REQUIRE(loaded->takes_frames());
+  std::vector<float> a1(2), a2(2);
+  for (Index i : {0, 5, 17}) {
+    const std::span<const std::uint8_t> frame(d.expert.frames().frame(i), std::size_t(16 * 16 * 3));
+    t.policy->act(frame, std::span<float>(a1));
+    loaded->act(frame, std::span<float>(a2));
+    for (float v : a1) CHECK(std::isfinite(v));
+    CHECK(std::memcmp(a1.data(), a2.data(), sizeof(float) * a1.size()) == 0);
+  }
+  // The same seed trains the same policy.
+  auto again = train_method(tiny("lapa-vivit"), d.view());
+  const std::span<const std::uint8_t> frame(d.expert.frames().frame(9), std::size_t(16 * 16 * 3));
+  t.policy->act(frame, std::span<float>(a1));
+  again.policy->act(frame, std::span<float>(a2));
+  CHECK(std::memcmp(a1.data(), a2.data(), sizeof(float) * a1.size()) == 0);
+}
+
 TEST_CASE("image methods refuse state data and state methods refuse frames, by name") {
   const Video d;
   LinearSystem sys{1};
   const auto unl = sys.episodes(4, 10, 1, false), lab = sys.episodes(4, 10, 2, true), ex = sys.episodes(2, 10, 3, true, true);
   CHECK_THROWS_WITH_AS(train_method(tiny("clam-vivit"), MethodData{&unl, &lab, &ex, nullptr}),
                        doctest::Contains("clam-vivit: the ST-ViViT backbone needs image frames"), DataError);
+  CHECK_THROWS_WITH_AS(train_method(tiny("lapa-vivit"), MethodData{&unl, &lab, &ex, nullptr}),
+                       doctest::Contains("lapa-vivit: the ST-ViViT backbone needs image frames"), DataError);
   CHECK_THROWS_WITH_AS(train_method(tiny("clam-mlp"), d.view()), doctest::Contains("16x16x3 uint8 frames"), DataError);
 }

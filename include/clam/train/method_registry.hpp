@@ -45,6 +45,8 @@ inline const std::vector<MethodInfo>& method_list() {
        with(lam, LatentKind::continuous, true, Backbone::st_vivit), train_latent},
       {"lapo-vivit", "LAPO-style on image frames: ST-ViViT IDM and FDM, VQ latent, decoder trained afterwards",
        with(lam, LatentKind::vector_quantized, false, Backbone::st_vivit), train_latent},
+      {"lapa-vivit", "LAPA on image frames: ST-ViViT VQ LAM pretraining, latent ACT policy pretraining, action head fine-tuned on D_labeled",
+       with(lam, LatentKind::vector_quantized, false, Backbone::st_vivit, false), train_lapa},
       {"bc-expert", "privileged BC on the expert set with its true actions", {.needs_expert = true, .needs_expert_actions = true},
        train_bc},
   };
