@@ -152,6 +152,12 @@ TEST_CASE("clam-annotate's loader rebuilds the model that clam-train saved, for 
     ws.gather(ids, w, &truth);
     CHECK(regression_score(a, truth).r2 == doctest::Approx(t.report.expert_actions->r2).epsilon(1e-5));
     std::filesystem::remove(path);
+    // A state model reads no frames, and refuses them by name (even frames of 8 values).
+    CHECK(annot->frame_shape() == FrameShape{});
+    TrajectoryDataset<float> frames({2, 2, 2}, 0);
+    frames.add_episode_frames(FrameMat::Zero(8, 4));
+    CHECK_THROWS_WITH_AS(annot->annotate(frames, z, a), doctest::Contains("2x2x2 uint8 frames, but the model reads 8 state features"),
+                         DataError);
   }
 }
 

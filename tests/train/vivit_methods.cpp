@@ -122,6 +122,48 @@ TEST_CASE("clam-vivit and lapo-vivit: ST-ViViT backbone in the registry, lam.ckp
   }
 }
 
+TEST_CASE("the annotator converts frames with the model's channel normalisation, whatever the data's; mismatched data is refused by name") {
+  // Train on frames normalised per channel (statistics of D_unlabeled, as fit_obs records them).
+  Video d;
+  std::vector<double> mean, sd;
+  d.unl.frames().channel_statistics(mean, sd);
+  for (auto* s : {&d.unl, &d.lab, &d.held, &d.expert}) s->frames().set_channel_normalization(mean, sd);
+  auto t = train_method(tiny("clam-vivit"), d.view());
+  REQUIRE(t.report.expert_actions);
+  const std::string path = (std::filesystem::temp_directory_path() / "clam_vivit_channel_norm.ckpt").string();
+  t.save_model(path);
+  const auto annot = load_latent_annotator(path);
+  std::filesystem::remove(path);
+  CHECK(annot->frame_shape() == FrameShape{16, 16, 3});
+  // The same frames as loaded from disk (plain u / 255), and with some other normalisation.
+  TrajectoryDataset<float> raw = d.expert, other = d.expert;
+  raw.frames().clear_channel_normalization();
+  other.frames().set_channel_normalization({0.1, 0.2, 0.3}, {2, 3, 4});
+  Mat<float> z, a, z_raw, a_raw, z_other, a_other;
+  annot->annotate(d.expert, z, a);
+  annot->annotate(raw, z_raw, a_raw);
+  annot->annotate(other, z_other, a_other);
+  CHECK(z_raw == z);
+  CHECK(z_other == z);
+  CHECK(a_raw == a);
+  // ... and the decoded actions score as the trained model's did in-process.
+  WindowSampler<float> ws(d.expert, 1);
+  std::vector<Index> ids(static_cast<std::size_t>(ws.size()));
+  std::iota(ids.begin(), ids.end(), Index(0));
+  Mat<float> w, truth;
+  ws.gather(ids, w, &truth);
+  CHECK(regression_score(a_raw, truth).r2 == doctest::Approx(t.report.expert_actions->r2).epsilon(1e-5));
+  // Data the model does not read: state vectors (even of H*W*C features), frames of another
+  // shape with the same H*W*C.
+  TrajectoryDataset<float> states({16 * 16 * 3}, 0);
+  states.add_episode(Mat<float>::Zero(16 * 16 * 3, 4));
+  CHECK_THROWS_WITH_AS(annot->annotate(states, z, a), doctest::Contains("768 state features, but the model reads 16x16x3 uint8 frames"),
+                       DataError);
+  TrajectoryDataset<float> tall({32, 8, 3}, 0);
+  tall.add_episode_frames(FrameMat::Zero(32 * 8 * 3, 4));
+  CHECK_THROWS_WITH_AS(annot->annotate(tall, z, a), doctest::Contains("32x8x3 uint8 frames, but the model reads 16x16x3"), DataError);
+}
+
 TEST_CASE("lapa-vivit: LAPA's recipe on the ST-ViViT backbone with the ACT image policy; its file acts bitwise alike") {
   const MethodInfo& info = method_info("lapa-vivit");
   CHECK(info.props.backbone == Backbone::st_vivit);

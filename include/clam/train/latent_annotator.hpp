@@ -11,12 +11,14 @@
 // denormalize_actions; tensors lam.* (parameters and buffers), obs_norm.*, act_norm.*.
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "../data/normalizer.hpp"
 #include "../data/trajectory_dataset.hpp"
 #include "../io/checkpoint.hpp"
 #include "../io/model_config_io.hpp"
 #include "../io/st_vivit_config_io.hpp"
+#include "../models/observation_kind.hpp"
 #include "../quant/fsq.hpp"
 #include "lam_variants.hpp"
 #include "methods/common.hpp"
@@ -33,6 +35,8 @@ class LatentAnnotator {
   virtual Index act_dim() const = 0;
   virtual std::string variant() const = 0;    // LamVariant::name: mlp, transformer, st_vivit
   virtual std::string quantizer() const = 0;  // continuous, vq, fsq
+  // The H x W x C frames an image model reads; {} (size 0) for a model of state vectors.
+  virtual FrameShape frame_shape() const = 0;
   // For every transition of `raw` (window order): latents (latent, n) and decoded actions (act, n).
   virtual void annotate(const TrajectoryDataset<float>& raw, Mat<float>& latents, Mat<float>& actions) const = 0;
 };
@@ -50,13 +54,22 @@ class LamAnnotator final : public LatentAnnotator {
   Index act_dim() const override { return lam_->act_dim(); }
   std::string variant() const override { return Variant::name; }
   std::string quantizer() const override { return ConfigIO<Q<float>>::type; }
+  FrameShape frame_shape() const override {
+    if constexpr (TakesFrames<typename Lam::IdmNet>)
+      return lam_->idm().net().frame_shape();
+    else
+      return {};
+  }
   const Lam& model() const { return *lam_; }
 
+  // Windows are gathered per batch (an image data set's frames converted from uint8 then, with
+  // this model's per-channel normalisation whatever the data set's own: the conversion the model
+  // was trained with). Data of another kind or frame shape is a DataError naming both.
   void annotate(const TrajectoryDataset<float>& raw, Mat<float>& latents, Mat<float>& actions) const override {
-    if (raw.obs_dim() != obs_dim())
-      throw DataError("annotate: data has " + std::to_string(raw.obs_dim()) + " observation features, the model " + std::to_string(obs_dim()));
-    const auto d = detail::normalized(raw.without_actions(), on_, nullptr);
-    const auto ann = clam::annotate(*lam_, d);
+    require_observations_fit(*lam_, raw, "annotate: the data set");
+    auto d = detail::normalized(raw.without_actions(), on_, nullptr);
+    if (d.is_image()) convert_as_trained(d.frames());
+    const auto ann = clam::annotate(*lam_, d, 512, /*with_observations*/ false);
     latents = ann.latents;
     typename Lam::Cache c;
     actions.resize(act_dim(), latents.cols());
@@ -117,6 +130,17 @@ class LamAnnotator final : public LatentAnnotator {
       return s.frame().channels;
     else
       return obs_dim;
+  }
+
+  // u / 255, then (x - mean[c]) / std[c] with the stored per-channel statistics (identity ones
+  // give bitwise u / 255: what a model trained on unnormalised frames saw).
+  void convert_as_trained(FrameStore& frames) const {
+    std::vector<double> mean(static_cast<std::size_t>(on_.dim())), stddev(mean.size());
+    for (Index c = 0; c < on_.dim(); ++c) {
+      mean[static_cast<std::size_t>(c)] = on_.mean()(c);
+      stddev[static_cast<std::size_t>(c)] = on_.stddev()(c);
+    }
+    frames.set_channel_normalization(mean, stddev);
   }
 
   std::shared_ptr<const Lam> lam_;
