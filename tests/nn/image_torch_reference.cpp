@@ -2,14 +2,19 @@
 // tests/fixtures/gen_image_fixtures.py in tests/fixtures/torch_images/): Conv2d (stride 2 with
 // padding; even kernel without bias), MaxPool2d, a small IMPALA encoder, PatchUnembedding, the
 // space-time encoder block (post-norm; pre-norm with a causal temporal mask), the space-time
-// decoder block (causal, cross-attention to two memory tokens per sample) and the ACT policy head.
-// Everything in double; tolerance 1e-10 relative to the tensor's largest magnitude.
+// decoder block (causal, cross-attention to two memory tokens per sample), the ACT policy head, and
+// the composed run-time image policy (RuntimePolicy<ImageActPolicy, MlpNet>::act on uint8 frames, in
+// float, within 1e-4 of PyTorch's float64).
+// The layers in double, tolerance 1e-10 relative to the tensor's largest magnitude.
 //
 // Layouts: images are saved NHWC (B, H, W, C), tokens (B, T, S, D), which are our (H*W*C, B) and
 // (D, B*T*S) matrices byte for byte; conv weights are PyTorch's (Cout, Cin, k, k) and are
 // reordered into Conv2d's (Cout, k*k*Cin) (tests/support/torch_fixtures.hpp).
 #include "support/torch_fixtures.hpp"
 
+#include <clam/control/runtime_policy.hpp>
+#include <clam/models/act_policy.hpp>
+#include <clam/models/mlp_variant.hpp>
 #include <clam/nn/act_policy_head.hpp>
 #include <clam/nn/conv2d.hpp>
 #include <clam/nn/impala_encoder.hpp>
@@ -113,6 +118,76 @@ TEST_CASE("PyTorch reference: ActPolicyHead (2x3 grid memory, chunk 4, causal)")
   cfg.layers = 1;
   cfg.dropout = 0.0;
   layer_case<ActPolicyHead<double>>("act_head", cfg, 5, 4 * 3, Context::eval());
+}
+
+namespace {
+// A double network's values into a float network of the same configuration, by name.
+template <class From, class To>
+void copy_cast(const ParameterSet<From>& src, ParameterSet<To>& dst) {
+  REQUIRE(src.entries().size() == dst.entries().size());
+  for (const auto& e : src.entries()) {
+    const auto* d = dst.find(e.name);
+    REQUIRE(d);
+    REQUIRE(d->size() == e.size());
+    for (Index i = 0; i < e.size(); ++i) dst.values()[d->offset + static_cast<std::size_t>(i)] = To(src.values()[e.offset + static_cast<std::size_t>(i)]);
+  }
+}
+}  // namespace
+
+// The run-time image policy of a latent method as a controller calls it, in float: uint8 frame ->
+// u / 255 -> per-channel normalisation -> IMPALA tokens -> ACT head (a chunk of 3 latents) -> MLP
+// decoder -> de-normalised action, against the same composition in PyTorch (float64).
+TEST_CASE("PyTorch reference: the composed image policy a = decoder(ACT policy(uint8 frame)), float act()") {
+  const std::string c = "image_policy";
+  constexpr FrameShape frame{8, 8, 3};
+  constexpr Index k = 3, latent = 4, act = 2;
+  ActPolicySizes s;
+  s.chunk = k;
+  s.dim = 8;
+  s.heads = 2;
+  s.ff_dim = 16;
+  s.layers = 1;
+  s.dropout = 0.0;
+  s.causal = true;
+  s.encoder_channels = {4, 4};
+  s.encoder_blocks = 1;
+  s.token_dim = 0;
+  using Pol = ImageActPolicy<float>;
+  using Dec = MlpNet<float>;
+  Network<ImageActPolicy<double>> pol_d(image_act_policy_config<double>(frame, s, latent, k), 0);
+  Network<MlpNet<double>> dec_d(mlp_config<double>(latent, {6, 6}, act, 0.2), 0);
+  g_fx.load_state("image_policy_net", pol_d.params(), {});
+  g_fx.load_state("image_policy_decoder", dec_d.params(), {});
+  Network<Pol> pol(image_act_policy_config<float>(frame, s, latent, k), 0);
+  Network<Dec> dec(mlp_config<float>(latent, {6, 6}, act, 0.2), 0);
+  copy_cast(pol_d.params(), pol.params());
+  copy_cast(dec_d.params(), dec.params());
+  auto vec = [&](const char* name, Index n) { return Vec<float>(g_fx.load_cols(c, name, n).col(0).cast<float>()); };
+  const Normalizer<float> on(vec("obs_mean", 3), vec("obs_std", 3)), an(vec("act_mean", act), vec("act_std", act));
+  using RP = RuntimePolicy<Pol, Dec>;
+  const RP::Spec spec{.obs_dim = frame.size(), .act_dim = act, .latent_dim = latent, .chunk = k, .frame = frame};
+  RP first(spec, on, an, Network<Pol>(pol), Network<Dec>(dec));
+  RP open(spec, on, an, std::move(pol), std::move(dec));
+  open.set_chunk_execution(ChunkExecution::open_loop);
+  const M frames = g_fx.load_flat(c, "frames", frame.size()), want = g_fx.load_flat(c, "actions", act);  // want: column b*k + step
+  REQUIRE(frames.cols() == 3);
+  REQUIRE(want.cols() == 3 * k);
+  double worst = 0;
+  std::vector<std::uint8_t> bytes(static_cast<std::size_t>(frame.size()));
+  std::vector<float> a(static_cast<std::size_t>(act));
+  for (Index b = 0; b < frames.cols(); ++b) {
+    for (Index i = 0; i < frame.size(); ++i) bytes[static_cast<std::size_t>(i)] = static_cast<std::uint8_t>(frames(i, b));
+    first.act(bytes, a);  // re-plans every call: the chunk's first step
+    for (Index j = 0; j < act; ++j) worst = std::max(worst, std::abs(double(a[static_cast<std::size_t>(j)]) - want(j, b * k)));
+    open.reset();
+    for (Index step = 0; step < k; ++step) {  // one plan, its k steps in order
+      open.act(bytes, a);
+      for (Index j = 0; j < act; ++j) worst = std::max(worst, std::abs(double(a[static_cast<std::size_t>(j)]) - want(j, b * k + step)));
+    }
+  }
+  std::printf("torch composed image policy (float act() vs float64 PyTorch): max abs diff %.2e over %lld actions\n", worst,
+              (long long)want.size());
+  CHECK(worst < 1e-4);
 }
 
 TEST_CASE("worst difference against PyTorch (image layers)") {
