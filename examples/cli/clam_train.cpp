@@ -139,6 +139,10 @@ int main(int argc, char** argv) {
   app.add_option("--act-ff", cfg.act_policy.ff_dim, "act: feed-forward width")->check(tools::in_range<Index>(1, 65536));
   app.add_option("--act-layers", cfg.act_policy.layers, "act: decoder layers")->check(tools::in_range<Index>(1, 64));
   app.add_option("--act-dropout", cfg.act_policy.dropout, "act: dropout")->check(tools::in_range(0.0, 0.9));
+  app.add_option("--random-shift", cfg.policy_shift.pad,
+                 "act on image data: DrQ random shift of the ACT policy's training frames by up to PAD pixels, every method alike "
+                 "(0: off; the latent action model's windows are not shifted)")
+      ->check(tools::in_range<Index>(0, 1024));
   app.add_flag("--frames", frames, "read the camera frames (frames.npy) of each data set instead of observations.npy");
   app.add_flag("--tanh-actions", cfg.sizes.tanh_actions, "bounded actions in [-1, 1] (tanh decoder output, no action normalisation)");
   app.add_flag("--quiet", cfg.log.quiet, "no progress lines");
@@ -239,6 +243,7 @@ int main(int argc, char** argv) {
           {"commitment", cfg.commitment},
           {"dead_code_threshold", cfg.dead_code_threshold},
           {"dynamo_cov_weight", cfg.dynamo_cov_weight}}},
+        {"augmentation", {{"policy_random_shift_pad", cfg.policy_shift.pad}}},
         {"seed", cfg.seed},
         {"holdout_fraction", holdout},
     };

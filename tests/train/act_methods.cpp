@@ -1,11 +1,14 @@
 // The ACT-style policy family of the methods (MethodConfig::policy = act): chunk targets and
 // masks at episode ends by hand, the masked loss ignores padded steps, every method that supports
 // it trains with it and its policy file reloads and acts bitwise, the ones that do not say so,
-// and a tiny image BC on a synthetic moving-square video learns the expert's actions.
+// a tiny image BC on a synthetic moving-square video learns the expert's actions, and random-shift
+// augmentation of the gathered frames (ChunkBatches, MethodConfig::policy_shift) moves each frame by its
+// drawn shift, seeded, on image data only.
 #include <clam/data/linear_system.hpp>
 #include <clam/train/methods.hpp>
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -55,6 +58,81 @@ TEST_CASE("ChunkBatches gathers o_t from its data sets per batch, with the step 
   CHECK(mask.col(1).head(3).isOnes());
   CHECK(mask.col(1).tail(3).isZero());
   CHECK(mask.col(0).isOnes());
+}
+
+TEST_CASE("ChunkBatches with a random shift: each gathered frame is its frame moved by the drawn shift; seeded; images only") {
+  // Frames whose every byte is distinct in its neighbourhood: pixel (y, x, c) = 7y + 3x + 50c + 11f.
+  constexpr Index H = 6, W = 5, C = 3;
+  TrajectoryDataset<float> d({H, W, C}, 0);
+  for (Index e = 0; e < 2; ++e) {
+    FrameMat f(H * W * C, 6);
+    for (Index t = 0; t < 6; ++t)
+      for (Index y = 0; y < H; ++y)
+        for (Index x = 0; x < W; ++x)
+          for (Index c = 0; c < C; ++c) f((y * W + x) * C + c, t) = std::uint8_t(7 * y + 3 * x + 50 * c + 11 * (6 * e + t));
+    d.add_episode_frames(f);
+  }
+  const auto w = WindowSampler<float>(d, 0).windows();
+  Mat<float> per(2, Index(w.size()));
+  per.setRandom();
+  auto make = [&](RandomShift shift, std::uint64_t seed) {
+    ChunkBatches<float> b(2, 3);
+    b.add(d, w, per);
+    b.set_random_shift(shift, seed);
+    return b;
+  };
+  const std::vector<Index> ids{0, 3, 4, 7, 9, 2, 2, 8};
+  Mat<float> plain, x1, x2, x3, y0, y1, m0, m1;
+  make({}, 5).gather(ids, plain, y0, &m0);
+  const RandomShift shift{2};
+  ChunkBatches<float> a = make(shift, 5), same = make(shift, 5), other = make(shift, 6);
+  a.gather(ids, x1, y1, &m1);
+  CHECK(y1 == y0);  // targets and mask are not augmented
+  CHECK(m1 == m0);
+  same.gather(ids, x2, y1, &m1);
+  CHECK(x2 == x1);  // same seed, same batch
+  Mat<float> o1;
+  other.gather(ids, o1, y1, &m1);
+  CHECK(o1 != x1);
+  a.gather(ids, x3, y1, &m1);  // the next gather draws new shifts
+  CHECK(x3 != x1);
+  // Every column is its unshifted frame moved by shift.draw(seed, gather, position), the border
+  // replicated, checked pixel by pixel; shifts are drawn in [-2, 2] and not all zero.
+  Index moved = 0;
+  for (Index j = 0; j < Index(ids.size()); ++j) {
+    const FrameShift s = shift.draw(5, 0, j);
+    CHECK(std::abs(s.dy) <= 2);
+    CHECK(std::abs(s.dx) <= 2);
+    if (s.dy != 0 || s.dx != 0) {
+      ++moved;
+      CHECK(x1.col(j) != plain.col(j));
+    }
+    for (Index y = 0; y < H; ++y)
+      for (Index x = 0; x < W; ++x)
+        for (Index c = 0; c < C; ++c) {
+          const Index sy = std::clamp<Index>(y + s.dy, 0, H - 1), sx = std::clamp<Index>(x + s.dx, 0, W - 1);
+          REQUIRE(x1((y * W + x) * C + c, j) == plain((sy * W + sx) * C + c, j));
+        }
+  }
+  CHECK(moved >= 4);
+  // pad 0 is off; a pad as large as the frame, or any shift on state vectors, is a ConfigError naming it.
+  Mat<float> again;
+  ChunkBatches<float> off = make(RandomShift{0}, 5);
+  off.gather(ids, again, y1, &m1);
+  CHECK(again == plain);
+  CHECK_THROWS_WITH_AS(make(RandomShift{5}, 1), doctest::Contains("pad 5 must be smaller than the frame (6x5x3)"), ConfigError);
+  LinearSystem sys(3);
+  const auto states = sys.episodes(2, 5, 1, true);
+  const auto ws = WindowSampler<float>(states, 0).windows();
+  Mat<float> ps(2, Index(ws.size()));
+  ps.setZero();
+  ChunkBatches<float> sb(2, 3);
+  sb.add(states, ws, ps);
+  CHECK_THROWS_WITH_AS(sb.set_random_shift(RandomShift{2}, 0), doctest::Contains("augments image frames; the data holds 8 state features"),
+                       ConfigError);
+  ChunkBatches<float> later(2, 3);
+  later.set_random_shift(RandomShift{2}, 0);
+  CHECK_THROWS_WITH_AS(later.add(states, ws, ps), doctest::Contains("the data holds 8 state features"), ConfigError);
 }
 
 TEST_CASE("the masked loss ignores the padded steps: garbage there changes nothing") {
@@ -221,4 +299,39 @@ TEST_CASE("image BC with the ACT policy learns a moving square's expert actions 
   // The image data set with an MLP policy is refused by name.
   c.policy = PolicyKind::mlp;
   CHECK_THROWS_WITH_AS(train_method(c, {nullptr, &train, nullptr, nullptr}), doctest::Contains("policy = act"), ConfigError);
+}
+
+TEST_CASE("MethodConfig::policy_shift reaches the ACT policy fit on frames, and is refused on state data by name") {
+  const auto train = moving_square(6, 12, 3);
+  MethodConfig c;
+  c.method = "bc";
+  c.policy = PolicyKind::act;
+  c.act_policy = ActPolicySizes::small();
+  c.act_policy.dim = 16;
+  c.act_policy.ff_dim = 32;
+  c.act_policy.encoder_channels = {4, 8};
+  c.policy_steps = 6;
+  c.batch_size = 16;
+  c.log.quiet = true;
+  auto act_on = [&](const MethodConfig& m) {
+    auto t = train_method(m, {nullptr, &train, nullptr, nullptr});
+    std::vector<float> a(2);
+    t.policy->act(std::span<const std::uint8_t>(train.frames().frame(5), std::size_t(train.obs_dim())), std::span<float>(a));
+    return a;
+  };
+  MethodConfig shifted = c;
+  shifted.policy_shift = RandomShift{3};
+  const auto plain = act_on(c), s1 = act_on(shifted), s2 = act_on(shifted);
+  CHECK(std::memcmp(s1.data(), s2.data(), sizeof(float) * 2) == 0);  // seeded: the same run twice
+  CHECK(std::memcmp(s1.data(), plain.data(), sizeof(float) * 2) != 0);  // the fit saw shifted frames
+  shifted.policy_shift = RandomShift{16};
+  CHECK_THROWS_WITH_AS(train_method(shifted, {nullptr, &train, nullptr, nullptr}), doctest::Contains("pad 16 must be smaller than the frame"),
+                       ConfigError);
+  const Data d;
+  MethodConfig states = small_act("bc");
+  states.policy_shift = RandomShift{2};
+  CHECK_THROWS_WITH_AS(train_method(states, d.view()), doctest::Contains("bc: random shift (pad 2) augments image frames; the data holds 8 state features"),
+                       ConfigError);
+  states.policy = PolicyKind::mlp;  // whichever the policy family
+  CHECK_THROWS_AS(train_method(states, d.view()), ConfigError);
 }

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "../control/action_policy.hpp"
+#include "../data/random_shift.hpp"
 #include "../data/trajectory_dataset.hpp"
 #include "../models/act_policy.hpp"
 #include "../models/mlp_variant.hpp"
@@ -42,6 +43,10 @@ struct MethodConfig {
   TransformerSizes transformer;
   PolicyKind policy = PolicyKind::mlp;  // the policy family of every method (see PolicyKind)
   ActPolicySizes act_policy;            // its sizes and chunk when policy = act
+  // DrQ random shift of the frames of every ACT policy fit of the run, whichever the method
+  // (image data only). Off (pad 0) by default: neither the paper nor ACT uses it. The LAM's
+  // stage-1 windows are not shifted by it (Stage1Trainer::Config::shift).
+  RandomShift policy_shift{};
   // ST-ViViT variants (clam-vivit, lapo-vivit; image data): patch, model dim, heads, feed-forward,
   // blocks, dropout (paper defaults). The frame's height, width and channels are taken from the
   // data, the shared sizes from `sizes`: vivit.shared and the frame fields are not read. Images

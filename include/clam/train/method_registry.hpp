@@ -90,6 +90,12 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
     c.vivit.channels = any->frame_shape().channels;
   }
   detail::require_data(info, data);
+  if (c.policy_shift.enabled()) {  // refused before any training, as ChunkBatches would refuse it later
+    if (!any->is_image())
+      throw ConfigError(info.name + ": random shift (pad " + std::to_string(c.policy_shift.pad) + ") augments image frames; the data holds " +
+                        any->describe_observations());
+    c.policy_shift.validate(any->frame_shape());
+  }
   if (any->is_image() && c.policy == PolicyKind::mlp)
     throw ConfigError(info.name + ": the data holds " + any->describe_observations() +
                       "; an MLP policy reads state vectors (use policy = act, the ACT-style policy on CNN tokens)");

@@ -4,7 +4,8 @@
 //   ChunkBatches   observations o_t gathered from their data sets at batch time (state vectors
 //                  copied, uint8 frames converted by FrameStore: the corpus never exists as
 //                  floats) with chunk targets y_t .. y_{t+k-1} and a mask of the steps that
-//                  exist, for ACT-style policies (models/act_policy.hpp).
+//                  exist, for ACT-style policies (models/act_policy.hpp); optionally with
+//                  random-shift augmentation of the frames (set_random_shift).
 // Chunks at the end of an episode (chunk_targets_masked): a step past the episode's last
 // transition repeats the last target (so an open-loop chunk ends by holding it) and is masked
 // out of the loss, as ACT's is_pad does; the mask has one entry per step, repeated over the
@@ -17,6 +18,7 @@
 
 #include "../core/error.hpp"
 #include "../core/tensor.hpp"
+#include "../data/random_shift.hpp"
 #include "../data/trajectory_dataset.hpp"
 #include "../data/window_sampler.hpp"
 
@@ -94,6 +96,7 @@ class ChunkBatches {
     if (!sets_.empty() && (data.obs_dim() != sets_[0]->obs_dim() || data.is_image() != sets_[0]->is_image()))
       throw DataError("ChunkBatches: data sets of different observations (" + data.describe_observations() + " and " +
                       sets_[0]->describe_observations() + ")");
+    if (shift_.enabled()) require_frames_for_shift(data, shift_);
     if (per_step.rows() != d_) throw ShapeError("ChunkBatches: per-step targets have " + std::to_string(per_step.rows()) + " rows, expected " + std::to_string(d_));
     Mat<T> t, m;
     chunk_targets_masked(per_step, windows, k_, t, m);
@@ -106,6 +109,19 @@ class ChunkBatches {
     sets_.push_back(&data);
     for (const WindowRef& w : windows) refs_.push_back({set, data.episode_start(w.episode) + w.t});
   }
+
+  // DrQ random shift of every gathered frame (data/random_shift.hpp, the augmentation
+  // Stage1Trainer applies to its windows): sample j of the n-th gather() since this call moves by
+  // shift.draw(seed, n, j), so the same seed and the same sequence of gathers give the same
+  // batches. Image data only (a ConfigError naming the data otherwise); pad 0 turns it off.
+  void set_random_shift(RandomShift shift, std::uint64_t seed) {
+    if (shift.enabled())
+      for (const auto* s : sets_) require_frames_for_shift(*s, shift);
+    shift_ = shift;
+    shift_seed_ = seed;
+    gathers_ = 0;
+  }
+  const RandomShift& random_shift() const { return shift_; }
 
   Index size() const { return static_cast<Index>(refs_.size()); }
   Index input_rows() const { return sets_.empty() ? 0 : sets_[0]->obs_dim(); }
@@ -122,11 +138,13 @@ class ChunkBatches {
     for (Index j = 0; j < b; ++j) {
       const Index s = ids[static_cast<std::size_t>(j)];
       const Ref& r = refs_[static_cast<std::size_t>(s)];
-      sets_[r.set]->observation(r.column, x.col(j).data());
+      const FrameShift shift = shift_.enabled() ? shift_.draw(shift_seed_, gathers_, j) : FrameShift{};
+      sets_[r.set]->observation(r.column, x.col(j).data(), shift);
       y.col(j) = targets_.col(s);
       if (mask)
         for (Index i = 0; i < k_; ++i) mask->block(i * d_, j, d_, 1).setConstant(mask_(i, s));
     }
+    if (shift_.enabled()) ++gathers_;
   }
 
  private:
@@ -134,7 +152,17 @@ class ChunkBatches {
     std::uint32_t set;
     Index column;  // o_t's column in its data set
   };
+  static void require_frames_for_shift(const TrajectoryDataset<T>& data, const RandomShift& shift) {
+    if (!data.is_image())
+      throw ConfigError("ChunkBatches: random shift (pad " + std::to_string(shift.pad) + ") augments image frames; the data holds " +
+                        data.describe_observations());
+    shift.validate(data.frame_shape());
+  }
+
   Index d_, k_;
+  RandomShift shift_{};
+  std::uint64_t shift_seed_ = 0;
+  mutable std::int64_t gathers_ = 0;  // gathers since set_random_shift: the draw's "epoch"
   std::vector<const TrajectoryDataset<T>*> sets_;
   std::vector<Ref> refs_;
   Mat<T> targets_, mask_;

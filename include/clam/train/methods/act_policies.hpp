@@ -8,6 +8,8 @@
 // (frames converted from uint8), never the corpus as floats. The run-time policy executes the
 // chunk's first step by default (re-planning every call, as the MLP policies do); open loop and
 // temporal ensembling are chosen on the RuntimePolicy (stored in its checkpoint).
+// MethodConfig::policy_shift, when set, shifts the frames of every fit (ChunkBatches::set_random_shift,
+// seeded from the fit's stream).
 #include <string>
 #include <type_traits>
 #include <vector>
@@ -43,13 +45,15 @@ inline Mat<F> window_actions(const TrajectoryDataset<F>& d, const std::vector<Wi
   return a;
 }
 
-// A policy network of configuration `c` (seeded from `stream`), fitted to `src`; with `init`
-// its parameters start from those of `init` (same names and shapes) except the ones under `skip`.
+// A policy network of configuration `c` (seeded from `stream`), fitted to `src` (its frames
+// randomly shifted as MethodConfig::policy_shift says); with `init` its parameters start from
+// those of `init` (same names and shapes) except the ones under `skip`.
 template <class P>
-Network<P> fit_act_policy(const MethodConfig& m, const ChunkBatches<F>& src, const typename P::Config& c, std::int64_t steps,
+Network<P> fit_act_policy(const MethodConfig& m, ChunkBatches<F>& src, const typename P::Config& c, std::int64_t steps,
                           const std::string& name, Stream stream, const Network<P>* init = nullptr, const std::string& skip = "") {
   Network<P> pol(c, derive_seed(m.seed, stream));
   if (init) copy_params_into(pol.params(), "", init->params(), skip);
+  src.set_random_shift(m.policy_shift, derive_seed(m.seed, stream));
   SupervisedTrainer<P> tr(pol, supervised_cfg<P>(m, steps, name, stream));
   tr.fit(src);
   return pol;
