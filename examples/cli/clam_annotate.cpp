@@ -3,10 +3,15 @@
 // directory is replaced as one unit, see run_output.hpp):
 //   OUT/latents.npy (n, latent_dim), OUT/decoded_actions.npy (n, act_dim),
 //   OUT/transition_index.npy (n, 2): (episode, t) of each row.
+// An image model (clam-vivit, lapo-vivit) reads DIR/frames.npy when DIR has one (else uint8
+// observations.npy); --frames asks for frames.npy whatever the model. Windows are gathered and
+// their frames converted from uint8 per batch, with the model's own normalisation. Data of
+// another kind or frame shape than the model reads is an error before anything is written.
 #include <clam/data/npy.hpp>
 #include <clam/train/methods.hpp>
 
 #include <cstdio>
+#include <filesystem>
 
 #include "common/tool_main.hpp"
 #include "run_output.hpp"
@@ -21,10 +26,16 @@ int main(int argc, char** argv) {
   tool.app().add_option("--model", model, "a latent action model (clam-train's OUT/lam.ckpt)")->required();
   tool.app().add_option("--data", data_dir, "the data set to annotate (docs/data-format.md; actions are ignored)")->required();
   tool.app().add_option("--out", out_dir, "output directory, replaced as one unit")->required();
+  bool frames = false;
+  tool.app().add_flag("--frames", frames, "read the camera frames (frames.npy) instead of observations.npy (an image model's default when DIR has one)");
   return tool.run(argc, argv, [&] {
     cli::RunOutput out(out_dir, "clam-annotate", {"latents.npy", "decoded_actions.npy", "transition_index.npy"});
     const auto annot = load_latent_annotator(model);
-    const auto data = TrajectoryDataset<float>::load(data_dir, ActionsOnLoad::ignore);
+    const bool image_model = annot->frame_shape().size() > 0;
+    const ObservationSource source = frames || (image_model && std::filesystem::exists(data_dir + "/frames.npy"))
+                                         ? ObservationSource::frames
+                                         : ObservationSource::observations;
+    const auto data = TrajectoryDataset<float>::load(data_dir, ActionsOnLoad::ignore, source);
     Mat<float> z, a;
     annot->annotate(data, z, a);  // validates the data against the model before anything is written
     out.begin();

@@ -39,7 +39,8 @@ if(TARGET clam_train)
                    $<TARGET_FILE:clam_train> $<TARGET_FILE:clam_annotate> ${CMAKE_CURRENT_BINARY_DIR}/cli_run_output)
 endif()
 # clam-train on uint8 image observations with the ACT policy.
-if(TARGET clam_train AND CLAM_PYTHON3)
+if(TARGET clam_train AND TARGET clam_annotate AND CLAM_PYTHON3)
   add_test(NAME cli_train_images
-           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/train_images.sh ${CLAM_PYTHON3} $<TARGET_FILE:clam_train> ${CMAKE_CURRENT_BINARY_DIR}/cli_train_images)
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/train_images.sh ${CLAM_PYTHON3} $<TARGET_FILE:clam_train> ${CMAKE_CURRENT_BINARY_DIR}/cli_train_images
+                   $<TARGET_FILE:clam_annotate>)
 endif()
