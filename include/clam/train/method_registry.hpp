@@ -45,6 +45,8 @@ inline const std::vector<MethodInfo>& method_list() {
        with(lam, LatentKind::continuous, true, Backbone::st_vivit), train_latent},
       {"lapo-vivit", "LAPO-style on image frames: ST-ViViT IDM and FDM, VQ latent, decoder trained afterwards",
        with(lam, LatentKind::vector_quantized, false, Backbone::st_vivit), train_latent},
+      {"lapa-vivit", "LAPA on image frames: ST-ViViT VQ LAM pretraining, latent ACT policy pretraining, action head fine-tuned on D_labeled",
+       with(lam, LatentKind::vector_quantized, false, Backbone::st_vivit, false), train_lapa},
       {"bc-expert", "privileged BC on the expert set with its true actions", {.needs_expert = true, .needs_expert_actions = true},
        train_bc},
   };
@@ -88,6 +90,12 @@ inline TrainedPolicy train_method(const MethodConfig& cfg, const MethodData& dat
     c.vivit.channels = any->frame_shape().channels;
   }
   detail::require_data(info, data);
+  if (c.policy_shift.enabled()) {  // refused before any training, as ChunkBatches would refuse it later
+    if (!any->is_image())
+      throw ConfigError(info.name + ": random shift (pad " + std::to_string(c.policy_shift.pad) + ") augments image frames; the data holds " +
+                        any->describe_observations());
+    c.policy_shift.validate(any->frame_shape());
+  }
   if (any->is_image() && c.policy == PolicyKind::mlp)
     throw ConfigError(info.name + ": the data holds " + any->describe_observations() +
                       "; an MLP policy reads state vectors (use policy = act, the ACT-style policy on CNN tokens)");

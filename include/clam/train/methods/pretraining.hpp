@@ -90,8 +90,10 @@ TrainedPolicy dynamo_act_policy(const MethodInfo& info, const MethodConfig& cfg,
   ChunkBatches<F> src(s.act_dim, cfg.act_policy.chunk);
   src.add(emb, windows, window_actions(emb, windows));
   using P = StateActPolicy<F>;
-  const Network<P> pol = fit_act_policy<P>(cfg, src, act_policy_config<P>(cfg, emb, s.act_dim), cfg.policy_steps, info.name + "/bc-head",
-                                           Stream::dynamo_head);
+  MethodConfig on_embeddings = cfg;  // the policy reads embeddings computed once, not frames: nothing to shift
+  on_embeddings.policy_shift = {};
+  const Network<P> pol = fit_act_policy<P>(on_embeddings, src, act_policy_config<P>(cfg, emb, s.act_dim), cfg.policy_steps,
+                                           info.name + "/bc-head", Stream::dynamo_head);
   using Full = Sequential<Enc, P>;
   Network<Full> full(typename Full::Config(enc.net().config(), pol.net().config()));
   copy_params_into(full.params(), "0.", enc.params());
