@@ -8,7 +8,7 @@
 // their frames converted from uint8 per batch, with the model's own normalisation. Data of
 // another kind or frame shape than the model reads is an error before anything is written.
 #include <clam/data/npy.hpp>
-#include <clam/train/methods.hpp>
+#include <clam/train/latent_annotator.hpp>  // not methods.hpp: that would compile every trainer
 
 #include <cstdio>
 #include <filesystem>
