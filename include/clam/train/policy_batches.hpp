@@ -180,7 +180,7 @@ template <class T>
 class WindowBatches {
  public:
   WindowBatches(const TrajectoryDataset<T>& data, Index context, RandomShift shift = {}, std::uint64_t seed = 0)
-      : sampler_(data, context, seed, shift), shift_(shift), seed_(seed) {
+      : sampler_(data, context, seed, shift), seed_(seed) {
     if (!data.has_actions()) throw DataError("WindowBatches: the data set has no actions to fit (" + data.describe_observations() + ")");
   }
   Index size() const { return sampler_.size(); }
@@ -190,19 +190,19 @@ class WindowBatches {
   const WindowSampler<T>& sampler() const { return sampler_; }
 
   void gather(std::span<const Index> ids, Mat<T>& x, Mat<T>& y, Mat<T>*) const {
-    if (!shift_.enabled()) {
+    const RandomShift& shift = sampler_.shift();
+    if (!shift.enabled()) {
       sampler_.gather(ids, x, &y);
       return;
     }
     shifts_.resize(ids.size());
-    for (std::size_t j = 0; j < ids.size(); ++j) shifts_[j] = shift_.draw(seed_, batches_, static_cast<std::int64_t>(j));
+    for (std::size_t j = 0; j < ids.size(); ++j) shifts_[j] = shift.draw(seed_, batches_, static_cast<std::int64_t>(j));
     ++batches_;
     sampler_.gather(ids, x, &y, shifts_);
   }
 
  private:
-  WindowSampler<T> sampler_;
-  RandomShift shift_;
+  WindowSampler<T> sampler_;  // holds the shift
   std::uint64_t seed_;
   mutable std::int64_t batches_ = 0;
   mutable std::vector<FrameShift> shifts_;
