@@ -15,14 +15,15 @@ if(CLAM_BUILD_TESTS)
   set_tests_properties(experiment_images_tiny_end_to_end PROPERTIES SKIP_RETURN_CODE 77)
 endif()
 
-# The coverage measurement (coverage.hpp) on hand-made sets.
+# The experiment's helpers: the coverage measurement (coverage.hpp) on hand-made sets and the
+# sweep's choice (sweep.hpp).
 if(CLAM_BUILD_TESTS)
   find_package(doctest REQUIRED)
   if(TARGET clam_doctest_main)  # doctest's main compiled once for all tests, where the top level has it
-    add_executable(test_experiment_coverage coverage_tests.cpp)
+    add_executable(test_experiment_coverage coverage_tests.cpp sweep_tests.cpp)
     target_link_libraries(test_experiment_coverage PRIVATE clam_doctest_main)
   else()
-    add_executable(test_experiment_coverage coverage_tests.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
+    add_executable(test_experiment_coverage coverage_tests.cpp sweep_tests.cpp ${PROJECT_SOURCE_DIR}/tests/doctest_main.cpp)
   endif()
   target_include_directories(test_experiment_coverage PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(test_experiment_coverage PRIVATE clam::clam clam_dev_flags doctest::doctest)

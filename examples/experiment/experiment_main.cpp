@@ -9,7 +9,7 @@
 //
 //   clam-experiment [--out DIR] [--obs states|images] [--scale small|paper] [--tasks a,b]
 //                   [--methods m,n] [--seeds 3] [--rollouts 50] [--data-root DIR] [--threads N]
-//                   [--ablation] [--quiet]
+//                   [--labeled-mix R,P,M[,E]] [--ablation | --sweep] [--quiet]
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -30,6 +30,7 @@
 
 #include "bar_chart.hpp"
 #include "coverage.hpp"
+#include "sweep.hpp"
 #include "common/episode_split.hpp"
 #include "common/tool_main.hpp"
 #include "clam_mujoco/datagen.hpp"
@@ -63,6 +64,17 @@ const char* kImageBudgetCut =
     "  - ST-ViViT 64 wide with 2 + 2 blocks, an ACT policy 64 wide with one layer\n"
     "    (StVivitSizes::small, ActPolicySizes::small).\n";
 
+// The labelled regimes of the expertise ablation (the paper's "data compositions of varying
+// expertise levels"): one behaviour each, and the default mix with a quarter expert episodes.
+struct ExpertiseRegime {
+  const char* name;
+  cm::BehaviourMix mix;
+};
+const std::vector<ExpertiseRegime> kExpertiseRegimes = {
+    {"random", {1, 0, 0, 0}}, {"play", {0, 1, 0, 0}}, {"medium", {0, 0, 1, 0}}, {"with expert", {0.225, 0.3, 0.225, 0.25}}};
+// Share of D_labeled's episodes held out (a seeded draw) to choose the sweep's point on.
+constexpr double kSweepHoldout = 0.2;
+
 std::string join(const std::vector<std::string>& v) {
   std::string out;
   for (const auto& x : v) out += (out.empty() ? "" : ",") + x;
@@ -73,7 +85,20 @@ std::string description() {
   return R"(Runs the paper's comparison on the MuJoCo tasks: data generation (cached), training of every
 method for every seed, evaluation, and a Table-1-shaped summary.
 Outputs in --out: results.csv (method,task,seed,metric,score), decoding.csv, table.md, chart.png,
-coverage.csv (ablation: ablation.csv, ablation_table.md, ablation_*.png, coverage.csv).
+coverage.csv (ablation: ablation.csv, ablation_table.md, ablation_*.png, coverage.csv; sweep: sweep.csv,
+sweep_table.md, sweep_choice.csv, sweep_*.png, coverage.csv).
+
+--ablation (states, the arm tasks unless --tasks): quantisation x joint training, latent size,
+labelled-set size (MLP-CLAM and VPT), labelled-data expertise (MLP-CLAM, VPT and BC-AL with
+D_labeled of random, play or medium episodes only, or the default mix with a quarter expert
+episodes; each its own cached data set, its coverage in coverage.csv) and the number of annotated
+expert trajectories (MLP-CLAM and VPT with 25, 50 and 100 % of D_expert).
+
+--sweep (states): the same grid for every method of --methods (default clam-mlp,vpt): learning
+rates x1/3, x1, x3 (all of the method's) x hidden width 128, 256. 20 % of D_labeled's episodes are
+held out (a draw by seed); per method and task the point with the lowest mean held-out action
+MSE over seeds is chosen (decoded actions of a LAM, the IDM's for VPT): evaluation returns never
+enter the choice. sweep_table.md has every point's scores and the chosen ones.
 
 --obs images: every method on 64x64 RGB frames of the task camera (data with frames.npy under
 runs/data/<scale>-frames64), the ACT-style image policy for all, the closed-loop evaluation
@@ -106,6 +131,38 @@ std::vector<std::string> split(const std::string& s) {
   while (std::getline(ss, item, ','))
     if (!item.empty()) out.push_back(item);
   return out;
+}
+
+// "-labeled-R-P-M" (and "-E" when the mix has expert episodes): the data cache of a labelled mix.
+std::string mix_suffix(const cm::BehaviourMix& m) {
+  char buf[128];
+  std::snprintf(buf, sizeof buf, "-labeled-%g-%g-%g", m.random, m.play, m.medium);
+  std::string s = buf;
+  if (m.expert > 0) {
+    std::snprintf(buf, sizeof buf, "-%g", m.expert);
+    s += buf;
+  }
+  return s;
+}
+
+// --labeled-mix R,P,M[,E]: fractions of random, play, medium (and expert) episodes in D_labeled.
+cm::BehaviourMix parse_labeled_mix(const std::string& text) {
+  const auto f = split(text);
+  if (f.size() != 3 && f.size() != 4)
+    throw clam::tools::UsageError("--labeled-mix: expected three or four fractions R,P,M[,E], got '" + text + "'");
+  double v[4] = {0, 0, 0, 0};
+  for (std::size_t k = 0; k < f.size(); ++k) {
+    std::size_t used = 0;
+    try {
+      v[k] = std::stod(f[k], &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used != f[k].size() || !(v[k] >= 0.0 && v[k] <= 1.0))
+      throw clam::tools::UsageError("--labeled-mix: '" + f[k] + "' is not a fraction in [0, 1]");
+  }
+  if (v[0] + v[1] + v[2] + v[3] <= 0.0) throw clam::tools::UsageError("--labeled-mix: the fractions sum to 0");
+  return {v[0], v[1], v[2], v[3]};
 }
 
 struct Scale {
@@ -182,10 +239,19 @@ Scale make_scale(const std::string& name) {
   return s;
 }
 
+// What a job trains on besides the run's data: a labelled regime of the expertise ablation, a
+// seeded draw of D_labeled or D_expert, a held-out share of D_labeled (the sweep).
+struct JobData {
+  std::string regime;  // empty: the run's D_labeled; else a kExpertiseRegimes name
+  double labeled_fraction = 1.0, expert_fraction = 1.0, holdout_fraction = 0.0;
+  int sweep_point = -1;  // index into sweep_grid()
+};
+
 struct Job {
-  std::string task, group, variant;  // variant: method name or ablation label
+  std::string task, group, variant;  // variant: method name or ablation / sweep label
+  std::string method;                // the registry's name
   clam::MethodConfig cfg;
-  double labeled_fraction = 1.0;
+  JobData data;
   int seed = 0;
   // results
   double score = NAN, mean_return = NAN, success = NAN, seconds = 0, train_cpu = 0, eval_cpu = 0;
@@ -223,6 +289,7 @@ struct TaskSets {
   cm::TaskData meta;
   std::unique_ptr<cm::Task> task;
   clam::TrajectoryDataset<float> unlabeled, labeled, expert;  // states, or frames with --obs images
+  std::map<std::string, clam::TrajectoryDataset<float>> labeled_regimes;  // the expertise ablation's D_labeled
   std::vector<RegimeCoverage> coverage;                       // of the expert's states, per regime
 };
 
@@ -246,6 +313,57 @@ double stderr_of(const std::vector<double>& v) {
   return std::sqrt(s / double(v.size() - 1)) / std::sqrt(double(v.size()));
 }
 
+// The sweep's outcome: per method and task the point chosen on held-out labelled data
+// (select_by_holdout) and its evaluation score, beside the default point's; also written to
+// `csv` (method,task,point,lr_scale,width,holdout_mse,score, one row per method and task).
+std::string sweep_choice_table(const std::vector<Job>& jobs, const std::vector<std::string>& tasks, const std::vector<std::string>& methods,
+                               const std::vector<clam::experiment::SweepPoint>& grid, int seeds, const fs::path& csv_path) {
+  std::vector<clam::experiment::SweepTrial> trials;
+  for (const auto& j : jobs) trials.push_back({j.method, j.task, j.data.sweep_point, j.seed, j.holdout ? j.holdout->mse : NAN});
+  const auto chosen = clam::experiment::select_by_holdout(trials);
+  int default_point = 0;
+  for (std::size_t p = 0; p < grid.size(); ++p)
+    if (grid[p].lr_scale == 1.0 && grid[p].width == 256) default_point = int(p);
+  auto scores = [&](const std::string& m, const std::string& t, int p, double* holdout_mse) {
+    std::vector<double> sc, ho;
+    for (const auto& j : jobs)
+      if (j.method == m && j.task == t && j.data.sweep_point == p) {
+        sc.push_back(j.score);
+        ho.push_back(j.holdout ? j.holdout->mse : NAN);
+      }
+    if (holdout_mse) *holdout_mse = mean(ho);
+    return sc;
+  };
+  std::ofstream csv(csv_path);
+  csv << "method,task,point,lr_scale,width,holdout_mse,score\n";
+  std::ostringstream t;
+  t << "\n### chosen on held-out labelled data (lowest mean held-out action MSE over seeds)\n\n| method |";
+  for (const auto& task : tasks) t << ' ' << task << " |";
+  t << " average |\n|---|";
+  for (std::size_t k = 0; k <= tasks.size(); ++k) t << "---|";
+  t << '\n';
+  for (const auto& m : methods)
+    for (const bool pick : {true, false}) {
+      t << "| " << display(m) << (pick ? " (chosen)" : " (default: " + grid[std::size_t(default_point)].label() + ")") << " |";
+      std::vector<double> per_seed_avg(static_cast<std::size_t>(seeds), 0.0);
+      for (const auto& task : tasks) {
+        const int p = pick ? chosen.at({m, task}) : default_point;
+        double ho = NAN;
+        const auto sc = scores(m, task, p, &ho);
+        for (std::size_t s = 0; s < sc.size() && s < per_seed_avg.size(); ++s) per_seed_avg[s] += sc[s] / double(tasks.size());
+        char cell[128];
+        std::snprintf(cell, sizeof cell, " %.2f ± %.2f%s |", mean(sc), stderr_of(sc), pick ? (" (" + grid[std::size_t(p)].label() + ")").c_str() : "");
+        t << cell;
+        if (pick) csv << m << ',' << task << ',' << p << ',' << grid[std::size_t(p)].lr_scale << ',' << grid[std::size_t(p)].width << ',' << ho << ','
+                      << mean(sc) << '\n';
+      }
+      char cell[64];
+      std::snprintf(cell, sizeof cell, " **%.2f** ± %.2f |\n", mean(per_seed_avg), stderr_of(per_seed_avg));
+      t << cell;
+    }
+  return t.str();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -258,9 +376,9 @@ int main(int argc, char** argv) {
   std::optional<Index> hidden, latent_dim, batch_size;
   std::optional<int> unlabeled_episodes, labeled_episodes, expert_episodes;
   double coverage_radius = 0.25;
-  bool ablation = false, quiet = false, list = false;
+  bool ablation = false, sweep = false, quiet = false, list = false;
   using clam::tools::in_range;
-  app.add_option("--out", out_opt, "output directory (default runs/experiment, or runs/ablation with --ablation)");
+  app.add_option("--out", out_opt, "output directory (default runs/experiment, runs/ablation with --ablation, runs/sweep with --sweep)");
   app.add_option("--scale", scale_name, "small (minutes on 2 cores) or paper (the paper's data and network sizes)")
       ->check(CLI::IsMember({"small", "paper"}));
   app.add_option("--obs", obs_kind, "states, or images (64x64 camera frames, ACT image policies, rendered closed-loop evaluation)")
@@ -285,11 +403,15 @@ int main(int argc, char** argv) {
   app.add_option("--data-root", data_root_opt,
                  "data cache (default runs/data/<scale>, runs/data/<scale>-frames64 with --obs images, + -labeled-R-P-M with --labeled-mix)");
   app.add_option("--labeled-mix", labeled_mix,
-                 "behaviour fractions R,P,M of D_labeled: random, play, medium (default 0.3,0.4,0.3; never expert), e.g. 0.5,0.5,0");
+                 "behaviour fractions R,P,M[,E] of D_labeled: random, play, medium and expert (default 0.3,0.4,0.3,0: the paper's "
+                 "regime holds no expert), e.g. 0.5,0.5,0");
   app.add_option("--threads", threads, "parallel training jobs (default: all cores)")->check(in_range(1, 256));
   app.add_flag("--ablation", ablation,
-               "run the ablations instead (quantisation x joint training, latent size, labelled-set size) on the manipulation tasks "
-               "unless --tasks is given");
+               "run the ablations instead (quantisation x joint training, latent size, labelled-set size, labelled-data expertise, "
+               "annotated expert trajectories) on the manipulation tasks unless --tasks is given");
+  app.add_flag("--sweep", sweep,
+               "run the hyperparameter sweep instead (learning rate x width for each of --methods, default clam-mlp,vpt; the point "
+               "chosen on held-out labelled data)");
   app.add_flag("--list", list, "list tasks and methods");
   app.add_flag("--quiet", quiet, "fewer progress lines");
   return tool.run(argc, argv, [&]() -> int {
@@ -302,43 +424,30 @@ int main(int argc, char** argv) {
     }
     const bool images = obs_kind == "images";
     if (images && ablation) throw clam::tools::UsageError("--ablation runs on states only (drop --obs images)");
+    if (images && sweep) throw clam::tools::UsageError("--sweep runs on states only (drop --obs images)");
+    if (ablation && sweep) throw clam::tools::UsageError("--ablation and --sweep are separate runs: give one");
+    const bool grouped = ablation || sweep;  // outputs with a group column and one chart per group
+    const std::string prefix = ablation ? "ablation" : sweep ? "sweep" : "results";
     Scale scale = images ? make_image_scale(scale_name) : make_scale(scale_name);
     scale.data.unlabeled_episodes = unlabeled_episodes.value_or(scale.data.unlabeled_episodes);
     scale.data.labeled_episodes = labeled_episodes.value_or(scale.data.labeled_episodes);
     scale.data.expert_episodes = expert_episodes.value_or(scale.data.expert_episodes);
-    const fs::path out = out_opt.value_or(ablation ? "runs/ablation" : "runs/experiment");
+    const fs::path out = out_opt.value_or(ablation ? "runs/ablation" : sweep ? "runs/sweep" : "runs/experiment");
     std::string data_suffix;
     if (!labeled_mix.empty()) {
-      const auto f = split(labeled_mix);
-      if (f.size() != 3) throw clam::tools::UsageError("--labeled-mix: expected three fractions R,P,M, got '" + labeled_mix + "'");
-      double v[3];
-      for (int k = 0; k < 3; ++k) {
-        std::size_t used = 0;
-        try {
-          v[k] = std::stod(f[static_cast<std::size_t>(k)], &used);
-        } catch (const std::exception&) {
-          used = 0;
-        }
-        if (used != f[static_cast<std::size_t>(k)].size() || !(v[k] >= 0.0 && v[k] <= 1.0))
-          throw clam::tools::UsageError("--labeled-mix: '" + f[static_cast<std::size_t>(k)] + "' is not a fraction in [0, 1]");
-      }
-      if (v[0] + v[1] + v[2] <= 0.0) throw clam::tools::UsageError("--labeled-mix: the fractions sum to 0");
-      scale.data.labeled_mix = {v[0], v[1], v[2], 0.0};
-      data_suffix = "-labeled-" + f[0] + "-" + f[1] + "-" + f[2];
+      scale.data.labeled_mix = parse_labeled_mix(labeled_mix);
+      data_suffix = mix_suffix(scale.data.labeled_mix);
     }
-    const fs::path data_root = data_root_opt.value_or("runs/data/" + scale_name + (images ? "-frames64" : "") + data_suffix);
+    // The expertise ablation's labelled regimes are cached beside the run's data: root + suffix.
+    const std::string base_root = data_root_opt ? *data_root_opt : "runs/data/" + scale_name + (images ? "-frames64" : "");
+    const fs::path data_root = data_root_opt.value_or(base_root + data_suffix);
     auto& mc = scale.method;
     mc.lam_steps = lam_steps.value_or(mc.lam_steps);
     mc.policy_steps = policy_steps.value_or(mc.policy_steps);
     mc.idm_steps = idm_steps.value_or(mc.idm_steps);
     mc.sizes.latent_dim = latent_dim.value_or(mc.sizes.latent_dim);
     mc.batch_size = batch_size.value_or(mc.batch_size);
-    if (hidden) {
-      const Index h = *hidden;
-      mc.sizes.idm_hidden = mc.sizes.fdm_hidden = mc.sizes.policy_hidden = {h, h};
-      mc.sizes.decoder_hidden = {h, h};
-      mc.sizes.decoder_embedding = mc.sizes.policy_embedding = std::max<Index>(1, h / 2);
-    }
+    if (hidden) clam::experiment::with_width(mc, *hidden);
     mc.log.quiet = true;
 
     std::vector<std::string> tasks;
@@ -351,7 +460,10 @@ int main(int argc, char** argv) {
       for (const auto& t : cm::task_names())
         if (!ablation || !cm::is_locomotion(t)) tasks.push_back(t);
     }
-    const std::vector<std::string> methods = !methods_opt.empty() ? split(methods_opt) : images ? kImageMethods : kStateMethods;
+    const std::vector<std::string> methods = !methods_opt.empty() ? split(methods_opt)
+                                             : images             ? kImageMethods
+                                             : sweep              ? std::vector<std::string>{"clam-mlp", "vpt"}
+                                                                  : kStateMethods;
     if (tasks.empty()) throw clam::tools::UsageError("--tasks: no task named in '" + tasks_opt + "'");
     if (methods.empty()) throw clam::tools::UsageError("--methods: no method named in '" + methods_opt + "'");
     for (const auto& m : methods) clam::method_info(m);
@@ -363,6 +475,15 @@ int main(int argc, char** argv) {
 
     // ---- data ----
     const std::string labeled_regime = labeled_mix.empty() ? "labeled" : data_suffix.substr(1);
+    // The expertise ablation's labelled sets: generated (or reused) under their own cache
+    // directories with the run's data settings but their own D_labeled mix.
+    std::vector<std::pair<std::string, cm::DataConfig>> extra_regimes;
+    if (ablation)
+      for (const auto& r : kExpertiseRegimes) {
+        auto dc = scale.data;
+        dc.labeled_mix = r.mix;
+        extra_regimes.emplace_back(r.name, dc);
+      }
     std::map<std::string, TaskSets> sets;
     double coverage_seconds = 0;
     for (const auto& t : tasks) {
@@ -377,6 +498,10 @@ int main(int argc, char** argv) {
       ts.unlabeled = load("unlabeled", ActionsOnLoad::ignore, src);
       ts.labeled = load("labeled", ActionsOnLoad::required, src);
       ts.expert = load("expert", ActionsOnLoad::required, src);
+      for (const auto& [name, dc] : extra_regimes) {
+        const auto meta = cm::ensure_task_data(t, base_root + mix_suffix(dc.labeled_mix), dc, quiet ? nullptr : &std::cerr);
+        ts.labeled_regimes.emplace(name, clam::TrajectoryDataset<float>::load((meta.dir / "labeled").string(), ActionsOnLoad::required, src));
+      }
       if (images) {  // frames z-scored per channel with D_unlabeled's statistics, for every method alike
         std::vector<double> mean, sd;
         ts.unlabeled.frames().channel_statistics(mean, sd);
@@ -389,8 +514,10 @@ int main(int argc, char** argv) {
         const auto st_exp = images ? load("expert", ActionsOnLoad::ignore, clam::ObservationSource::observations) : ts.expert;
         clam::Normalizer<float> norm;
         norm.fit(st_unl.observations());
-        for (const auto& [regime, set] : {std::pair<std::string, const clam::TrajectoryDataset<float>*>{labeled_regime, &st_lab},
-                                          {"unlabeled", &st_unl}})
+        std::vector<std::pair<std::string, const clam::TrajectoryDataset<float>*>> regimes = {{labeled_regime, &st_lab},
+                                                                                              {"unlabeled", &st_unl}};
+        for (const auto& [name, set] : ts.labeled_regimes) regimes.emplace_back("labeled " + name, &set);  // states only (ablation)
+        for (const auto& [regime, set] : regimes)
           ts.coverage.push_back({regime, clam::experiment::nearest_neighbour_coverage(st_exp.observations(), set->observations(), norm,
                                                                                       coverage_radius)});
         coverage_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - tc).count();
@@ -405,45 +532,64 @@ int main(int argc, char** argv) {
 
     // ---- jobs ----
     std::vector<Job> jobs;
-    auto add = [&](const std::string& group, const std::string& variant, clam::MethodConfig cfg, double frac) {
+    auto add = [&](const std::string& group, const std::string& variant, const std::string& method, clam::MethodConfig cfg,
+                   JobData data = {}) {
+      cfg.method = method;
       for (const auto& t : tasks)
         for (int s = 0; s < seeds; ++s) {
           Job j;
           j.task = t;
           j.group = group;
           j.variant = variant;
+          j.method = method;
           j.cfg = cfg;
           j.cfg.seed = static_cast<std::uint64_t>(s);
-          j.labeled_fraction = frac;
+          j.data = data;
           j.seed = s;
           jobs.push_back(std::move(j));
         }
     };
-    if (!ablation) {
-      for (const auto& m : methods) {
-        auto c = mc;
-        c.method = m;
-        add("main", m, c, 1.0);
-      }
+    auto percent = [](double f) { return std::to_string(int(f * 100 + 0.5)) + "%"; };
+    const auto grid = clam::experiment::sweep_grid();
+    if (sweep) {
+      for (const auto& m : methods)
+        for (std::size_t p = 0; p < grid.size(); ++p) {
+          JobData d;
+          d.holdout_fraction = kSweepHoldout;
+          d.sweep_point = int(p);
+          add("sweep " + display(m), display(m) + " " + grid[p].label(), m, clam::experiment::at_point(mc, grid[p]), d);
+        }
+    } else if (!ablation) {
+      for (const auto& m : methods) add("main", m, m, mc);
     } else {
-      for (const auto& m : {"lapo", "vq-jt", "clam-mlp-nojt", "clam-mlp"}) {
-        auto c = mc;
-        c.method = m;
-        add("quantisation x joint training", display(m), c, 1.0);
-      }
+      for (const auto& m : {"lapo", "vq-jt", "clam-mlp-nojt", "clam-mlp"}) add("quantisation x joint training", display(m), m, mc);
       for (Index z : {2, 4, 8, 16}) {
         auto c = mc;
-        c.method = "clam-mlp";
         c.sizes.latent_dim = z;
-        add("latent dimension", "z=" + std::to_string(z), c, 1.0);
+        add("latent dimension", "z=" + std::to_string(z), "clam-mlp", c);
       }
       // VPT alongside: the paper's claim is that it "can only scale with the limited amount of
       // labeled data" while CLAM's IDM learns from the unlabelled corpus.
       for (const char* m : {"clam-mlp", "vpt"})
         for (double f : {0.1, 0.3, 1.0}) {
-          auto c = mc;
-          c.method = m;
-          add("labelled set size", display(m) + " " + std::to_string(int(f * 100 + 0.5)) + "% labelled", c, f);
+          JobData d;
+          d.labeled_fraction = f;
+          add("labelled set size", display(m) + " " + percent(f) + " labelled", m, mc, d);
+        }
+      // The paper compares CLAM with BC on the same labelled data of each expertise; VPT is the
+      // method whose IDM sees only that data.
+      for (const auto& r : kExpertiseRegimes)
+        for (const char* m : {"clam-mlp", "vpt", "bc"}) {
+          JobData d;
+          d.regime = r.name;
+          add("labelled-data expertise", display(m) + " " + r.name, m, mc, d);
+        }
+      for (const char* m : {"clam-mlp", "vpt"})
+        for (double f : {0.25, 0.5, 1.0}) {
+          const int n = std::max(1, int(f * scale.data.expert_episodes + 0.5));
+          JobData d;
+          d.expert_fraction = f;
+          add("annotated expert trajectories", display(m) + " " + std::to_string(n) + " expert traj.", m, mc, d);
         }
     }
 
@@ -458,15 +604,31 @@ int main(int argc, char** argv) {
       const TaskSets& ts = sets.at(j.task);
       const auto tj = std::chrono::steady_clock::now();
       const double cpu0 = thread_cpu_seconds();
-      clam::TrajectoryDataset<float> subset;
-      const clam::TrajectoryDataset<float>* lab = &ts.labeled;
-      if (j.labeled_fraction < 1.0) {  // a seeded draw of episodes, not the first ones recorded
-        subset = clam::tools::split_episodes(ts.labeled, std::max<Index>(1, Index(j.labeled_fraction * double(ts.labeled.num_episodes()) + 0.5)),
-                                             j.cfg.seed, "clam-experiment labelled subset")
-                     .drawn;
-        lab = &subset;
+      // Subsets are seeded draws of episodes, not the first ones recorded.
+      auto draw = [&](const clam::TrajectoryDataset<float>& d, double fraction, const char* purpose) {
+        return clam::tools::split_episodes(d, std::max<Index>(1, Index(fraction * double(d.num_episodes()) + 0.5)), j.cfg.seed, purpose);
+      };
+      clam::TrajectoryDataset<float> lab_subset, holdout, exp_subset;
+      const clam::TrajectoryDataset<float>* lab = j.data.regime.empty() ? &ts.labeled : &ts.labeled_regimes.at(j.data.regime);
+      const clam::TrajectoryDataset<float>* exp = &ts.expert;
+      if (j.data.labeled_fraction < 1.0) {
+        lab_subset = draw(*lab, j.data.labeled_fraction, "clam-experiment labelled subset").drawn;
+        lab = &lab_subset;
       }
-      auto trained = clam::train_method(j.cfg, {&ts.unlabeled, lab, &ts.expert, nullptr});
+      if (j.data.holdout_fraction > 0.0) {
+        if (lab->num_episodes() < 2)
+          throw std::runtime_error("a labelled hold-out needs at least 2 labelled episodes (D_labeled of " + j.task + " has " +
+                                   std::to_string(lab->num_episodes()) + ")");
+        auto split = draw(*lab, j.data.holdout_fraction, "clam-experiment labelled hold-out");
+        lab_subset = std::move(split.kept);
+        holdout = std::move(split.drawn);
+        lab = &lab_subset;
+      }
+      if (j.data.expert_fraction < 1.0) {
+        exp_subset = draw(ts.expert, j.data.expert_fraction, "clam-experiment expert subset").drawn;
+        exp = &exp_subset;
+      }
+      auto trained = clam::train_method(j.cfg, {&ts.unlabeled, lab, exp, holdout.num_episodes() > 0 ? &holdout : nullptr});
       const double cpu1 = thread_cpu_seconds();
       const std::uint64_t eval_seed = 1000003ull * (j.seed + 1);
       cm::EvalResult ev;
@@ -529,16 +691,17 @@ int main(int argc, char** argv) {
       if (std::find(groups.begin(), groups.end(), j.group) == groups.end()) groups.push_back(j.group);
     }
     {
-      std::ofstream csv(out / (ablation ? "ablation.csv" : "results.csv"));
-      csv << (ablation ? "group," : "") << "method,task,seed,metric,score\n";
+      std::ofstream csv(out / (prefix + ".csv"));
+      csv << (grouped ? "group," : "") << "method,task,seed,metric,score\n";
       for (const auto& j : jobs)
-        csv << (ablation ? "\"" + j.group + "\"," : "") << j.variant << ',' << j.task << ',' << j.seed << ',' << metric(j.task) << ','
+        csv << (grouped ? "\"" + j.group + "\"," : "") << j.variant << ',' << j.task << ',' << j.seed << ',' << metric(j.task) << ','
             << j.score << '\n';
       std::ofstream dec(out / "decoding.csv");
-      dec << "method,task,seed,expert_r2,expert_r2_weighted,expert_mse,mean_return,success_rate,train_eval_seconds\n";
+      dec << "method,task,seed,expert_r2,expert_r2_weighted,expert_mse,holdout_r2,holdout_mse,mean_return,success_rate,train_eval_seconds\n";
       for (const auto& j : jobs)
         dec << j.variant << ',' << j.task << ',' << j.seed << ',' << (j.expert ? j.expert->r2 : NAN) << ','
-            << (j.expert ? j.expert->r2_weighted : NAN) << ',' << (j.expert ? j.expert->mse : NAN)
+            << (j.expert ? j.expert->r2_weighted : NAN) << ',' << (j.expert ? j.expert->mse : NAN) << ','
+            << (j.holdout ? j.holdout->r2 : NAN) << ',' << (j.holdout ? j.holdout->mse : NAN)
             << ',' << j.mean_return << ',' << j.success << ',' << j.seconds << '\n';
     }
     std::ostringstream table;
@@ -550,7 +713,7 @@ int main(int argc, char** argv) {
             gv.push_back(v);
             break;
           }
-      if (ablation) table << "\n### " << g << "\n\n";
+      if (grouped) table << "\n### " << g << "\n\n";
       table << "| method |";
       for (const auto& t : tasks) table << ' ' << t << " |";
       table << " average |\n|---|";
@@ -559,7 +722,7 @@ int main(int argc, char** argv) {
       std::vector<clam::experiment::BarSeries> series;
       for (const auto& v : gv) {
         clam::experiment::BarSeries bs;
-        bs.name = ablation ? v : display(v);
+        bs.name = grouped ? v : display(v);
         table << "| " << bs.name << " |";
         std::vector<double> per_seed_avg(static_cast<std::size_t>(seeds), 0.0);
         for (const auto& t : tasks) {
@@ -584,8 +747,8 @@ int main(int argc, char** argv) {
       }
       std::vector<std::string> labels = tasks;
       labels.push_back("average");
-      std::string file = ablation ? "ablation_" + std::to_string(&g - &groups[0]) + ".png" : "chart.png";
-      clam::experiment::grouped_bar_chart((out / file).string(), ablation ? g : "normalised return / success rate", "score", labels, series);
+      std::string file = grouped ? prefix + "_" + std::to_string(&g - &groups[0]) + ".png" : "chart.png";
+      clam::experiment::grouped_bar_chart((out / file).string(), grouped ? g : "normalised return / success rate", "score", labels, series);
     }
     // Coverage of the expert's states per task and regime.
     std::ostringstream cov_table;
@@ -612,15 +775,18 @@ int main(int argc, char** argv) {
         cov_table << '\n';
       }
     }
-    const std::string header = std::string(ablation ? "Ablations" : "Results") + " (" + scale_name + " scale, " +
+    if (sweep) table << sweep_choice_table(jobs, tasks, methods, grid, seeds, out / "sweep_choice.csv");
+    const std::string header = std::string(ablation ? "Ablations" : sweep ? "Hyperparameter sweep" : "Results") + " (" + scale_name + " scale, " +
                                (images ? "64x64 camera frames, " : "") + std::to_string(seeds) +
                                " seeds x " + std::to_string(rollouts) +
                                " rollouts; mean ± standard error over seeds; locomotion: normalised return, manipulation: success rate)\n\n";
-    std::ofstream(out / (ablation ? "ablation_table.md" : "table.md")) << header << table.str() << cov_table.str();
+    const std::string table_file = grouped ? prefix + "_table.md" : "table.md";
+    std::ofstream(out / table_file) << header << table.str() << cov_table.str();
     std::cout << '\n' << header << table.str() << cov_table.str() << '\n';
     const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::cout << "wrote " << (out / (ablation ? "ablation.csv" : "results.csv")).string() << ", " << (out / "decoding.csv").string() << ", "
-              << (out / (ablation ? "ablation_table.md" : "table.md")).string() << ", " << (out / "coverage.csv").string() << " and chart(s) in " << out.string() << " ("
+    std::cout << "wrote " << (out / (prefix + ".csv")).string() << ", " << (out / "decoding.csv").string() << ", "
+              << (out / table_file).string() << ", " << (out / "coverage.csv").string() << (sweep ? ", sweep_choice.csv" : "")
+              << " and chart(s) in " << out.string() << " ("
               << clam::ProgressLog::format_duration(total) << " of training and evaluation)\n";
     return 0;
   });

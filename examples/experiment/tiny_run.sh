@@ -29,4 +29,33 @@ set +e
 "$exe" --tasks , --out "$work/out5" > "$work/bad3.txt" 2>&1; rc=$?
 set -e
 [ $rc -eq 2 ] && grep -q -- "--tasks: no task named in ','" "$work/bad3.txt"
+# The sweep and the ablations at a tiny scale (their own small data sets).
+small=(--tasks reach-block --unlabeled-episodes 10 --labeled-episodes 6 --expert-episodes 4 --rollouts 2 --lam-steps 30
+       --policy-steps 30 --idm-steps 30 --hidden 16 --data-root "$work/data-small" --quiet)
+rm -rf "$work/sweep" "$work/ablation"
+"$exe" "${small[@]}" --seeds 2 --sweep --out "$work/sweep" > "$work/sweep.txt"
+grep -q "### chosen on held-out labelled data" "$work/sweep.txt"
+grep -q "| MLP-CLAM (chosen) |" "$work/sweep.txt"
+grep -q "| VPT (default: lr x1 w256) |" "$work/sweep.txt"
+test "$(head -1 "$work/sweep/sweep_choice.csv")" = "method,task,point,lr_scale,width,holdout_mse,score"
+test "$(wc -l < "$work/sweep/sweep_choice.csv")" -eq 3  # clam-mlp and vpt on one task
+test "$(wc -l < "$work/sweep/sweep.csv")" -eq 25        # 2 methods x 6 points x 2 seeds
+# Every sweep job was scored on its held-out labelled episodes (column holdout_mse).
+test "$(head -1 "$work/sweep/decoding.csv" | cut -d, -f8)" = holdout_mse
+! tail -n +2 "$work/sweep/decoding.csv" | cut -d, -f8 | grep -qiv '^[0-9.e+-]*$'
+"$exe" "${small[@]}" --seeds 1 --ablation --out "$work/ablation" > "$work/ablation.txt"
+for g in "quantisation x joint training" "latent dimension" "labelled set size" "labelled-data expertise" "annotated expert trajectories"; do
+  grep -q "### $g" "$work/ablation.txt"
+done
+grep -q '^"labelled-data expertise",MLP-CLAM with expert,reach-block,0,' "$work/ablation/ablation.csv"
+grep -q '^"annotated expert trajectories",VPT 1 expert traj.,reach-block,0,' "$work/ablation/ablation.csv"
+# The expertise regimes' D_labeled: each its own cache, its coverage reported.
+test -f "$work/data-small-labeled-1-0-0/reach-block/labeled/actions.npy"
+test -f "$work/data-small-labeled-0.225-0.3-0.225-0.25/reach-block/labeled/actions.npy"
+test "$(grep -c '^reach-block,labeled \(random\|play\|medium\|with expert\),' "$work/ablation/coverage.csv")" -eq 4
+# Refused before any work, naming what is wrong.
+if "$exe" --ablation --sweep --out "$work/out6" > "$work/bad4.txt" 2>&1; then exit 1; fi
+grep -q -- "--ablation and --sweep are separate runs" "$work/bad4.txt"
+if "$exe" --labeled-mix 0.1,0.2,0.3,0.4,0.5 --out "$work/out7" > "$work/bad5.txt" 2>&1; then exit 1; fi
+grep -q -- "--labeled-mix: expected three or four fractions" "$work/bad5.txt"
 echo "experiment_tiny_end_to_end: OK"

@@ -212,8 +212,10 @@ TEST_CASE("locomotion data train ARS once and reuse the cached experts") {
 
 TEST_CASE("bad configurations are rejected naming the field") {
   cm::DataConfig c = tiny();
-  c.labeled_mix.expert = 0.2;
-  CHECK_THROWS_WITH_AS(c.validate(), doctest::Contains("labeled_mix.expert"), std::invalid_argument);
+  c.labeled_mix.expert = 0.2;  // expert episodes in D_labeled: the expertise ablation's "with expert" regime
+  CHECK_NOTHROW(c.validate());
+  c.labeled_mix.expert = -0.1;
+  CHECK_THROWS_WITH_AS(c.validate(), doctest::Contains("'labeled_mix'"), std::invalid_argument);
   c = tiny();
   c.expert_episodes = 0;
   CHECK_THROWS_WITH_AS(c.validate(), doctest::Contains("'expert_episodes'"), std::invalid_argument);

@@ -134,9 +134,6 @@ void DataConfig::validate() const {
     }
     need(sum > 0, f, sum);
   }
-  if (labeled_mix.expert > 0)
-    throw std::invalid_argument("DataConfig: labeled_mix.expert must be 0 (the labeled set holds "
-                                "no expert data in the paper's regime), got " + fmt(labeled_mix.expert));
 }
 
 std::string DataConfig::describe(std::string_view task) const {

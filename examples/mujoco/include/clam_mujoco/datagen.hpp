@@ -42,7 +42,7 @@ struct DataConfig {
   int labeled_episodes = 50;
   int expert_episodes = 20;
   BehaviourMix unlabeled_mix{0.10, 0.20, 0.35, 0.35};
-  BehaviourMix labeled_mix{0.30, 0.40, 0.30, 0.0};  ///< no expert: the paper's regime
+  BehaviourMix labeled_mix{0.30, 0.40, 0.30, 0.0};  ///< no expert: the paper's regime (the expertise ablation adds some)
   int locomotion_steps = 250;   ///< episode length of hopper / halfcheetah
   int manipulation_steps = 0;   ///< 0: task default (100; place-in-bin 150)
   int reference_rollouts = 50;  ///< rollouts per behaviour for the reference scores
