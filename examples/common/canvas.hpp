@@ -18,9 +18,12 @@ using Color = std::array<std::uint8_t, 3>;
 
 // The series colours (matplotlib's tab10), cycling.
 inline Color series_color(std::size_t i) {
-  static constexpr Color palette[] = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40}, {148, 103, 189},
-                                      {140, 86, 75},  {227, 119, 194}, {127, 127, 127}, {188, 189, 34}, {23, 190, 207}};
-  return palette[i % 10];
+  // Ten strong colours, then their light counterparts: the ablation charts have up to 12 series.
+  static constexpr Color palette[] = {{31, 119, 180},  {255, 127, 14},  {44, 160, 44},   {214, 39, 40},   {148, 103, 189},
+                                      {140, 86, 75},   {227, 119, 194}, {127, 127, 127}, {188, 189, 34},  {23, 190, 207},
+                                      {174, 199, 232}, {255, 187, 120}, {152, 223, 138}, {255, 152, 150}, {197, 176, 213},
+                                      {196, 156, 148}, {247, 182, 210}, {199, 199, 199}, {219, 219, 141}, {158, 218, 229}};
+  return palette[i % 20];
 }
 
 class Canvas {
