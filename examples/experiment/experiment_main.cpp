@@ -629,6 +629,9 @@ int main(int argc, char** argv) {
         exp = &exp_subset;
       }
       auto trained = clam::train_method(j.cfg, {&ts.unlabeled, lab, exp, holdout.num_episodes() > 0 ? &holdout : nullptr});
+      if (holdout.num_episodes() > 0 && !trained.report.holdout_actions)  // the first job of each variant runs first: stops early
+        throw std::runtime_error("the sweep chooses on held-out action predictions, and " + j.method +
+                                 " makes none (an IDM + decoder or a supervised IDM does: e.g. clam-mlp, lapo, vpt)");
       const double cpu1 = thread_cpu_seconds();
       const std::uint64_t eval_seed = 1000003ull * (j.seed + 1);
       cm::EvalResult ev;

@@ -56,6 +56,8 @@ test "$(grep -c '^reach-block,labeled \(random\|play\|medium\|with expert\),' "$
 # Refused before any work, naming what is wrong.
 if "$exe" --ablation --sweep --out "$work/out6" > "$work/bad4.txt" 2>&1; then exit 1; fi
 grep -q -- "--ablation and --sweep are separate runs" "$work/bad4.txt"
+if "$exe" "${small[@]}" --seeds 1 --sweep --methods bc --out "$work/out8" > "$work/bad6.txt" 2>&1; then exit 1; fi
+grep -q "bc makes none" "$work/bad6.txt"
 if "$exe" --labeled-mix 0.1,0.2,0.3,0.4,0.5 --out "$work/out7" > "$work/bad5.txt" 2>&1; then exit 1; fi
 grep -q -- "--labeled-mix: expected three or four fractions" "$work/bad5.txt"
 echo "experiment_tiny_end_to_end: OK"
