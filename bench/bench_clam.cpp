@@ -198,6 +198,8 @@ template <class C>
 constexpr bool is_act = false;
 template <bool P>
 constexpr bool is_act<ActCase<P>> = true;
+template <>
+constexpr bool is_act<ImageActCase> = true;
 
 template <class Case>
 void run_case(benchmark::State& st) {
@@ -252,6 +254,7 @@ int main(int argc, char** argv) {
   reg<LatentPolicyCase>("latent_policy_train_step");
   reg<ActCase<true>>("act_paper");
   reg<ActCase<false>>("act_controller");
+  reg<ImageActCase>("act_image_64");
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::AddCustomContext("clam_build",

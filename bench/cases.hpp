@@ -13,6 +13,8 @@
 #include <clam/clam.hpp>
 #include <clam/control/runtime_policy.hpp>
 #include <clam/data/trajectory_dataset.hpp>
+#include <clam/io/act_policy_config_io.hpp>
+#include <clam/models/act_policy.hpp>
 #include <clam/models/mlp_variant.hpp>
 #include <clam/nn/conv2d.hpp>
 #include <clam/nn/space_time_block.hpp>
@@ -250,6 +252,44 @@ struct ActCase {
   void operator()() {
     rp.act(std::span<const F>(obs.data(), OBS), std::span<F>(a.data(), ACT));
     sink += a[0];
+  }
+};
+
+// act() on a camera frame (bench/CASES.md, act_image_64): a 64x64x3 uint8 frame in, an action out,
+// through RuntimePolicy<ImageActPolicy> at its defaults: u / 255 -> IMPALA encoder (16, 32, 32
+// channels; 8x8 tokens of 32) -> ACT head (5 learned queries, 3 decoder layers of width 512, 8
+// heads, feed-forward 2048) -> the first of 5 actions of 6 values. One pixel changes per call, so
+// every call sees a new frame.
+struct ImageActCase {
+  static constexpr int div = 1;
+  static constexpr FrameShape kFrame{64, 64, 3};
+  static constexpr Index kChunk = 5;
+  using RP = RuntimePolicy<ImageActPolicy<F>>;
+  static RP make() {
+    RP::Spec s;
+    s.obs_dim = kFrame.size();
+    s.act_dim = ACT;
+    s.latent_dim = ACT;
+    s.chunk = kChunk;
+    s.normalize_actions = false;
+    s.frame = kFrame;
+    return RP(s, Normalizer<F>(3), Normalizer<F>(ACT), Network<ImageActPolicy<F>>(image_act_policy_config<F>(kFrame, ActPolicySizes{}, ACT, kChunk), 1));
+  }
+  static std::vector<std::uint8_t> make_frame() {
+    std::vector<std::uint8_t> f(static_cast<std::size_t>(kFrame.size()));
+    Rng r(3);
+    for (auto& b : f) b = static_cast<std::uint8_t>(r.below(256));
+    return f;
+  }
+  RP rp = make();
+  std::vector<std::uint8_t> frame = make_frame();
+  std::vector<F> a = std::vector<F>(ACT);
+  std::size_t tick = 0;
+  F sink = 0;
+  void operator()() {
+    rp.act(std::span<const std::uint8_t>(frame), std::span<F>(a));
+    sink += a[0];
+    frame[tick++ % frame.size()] ^= 1;
   }
 };
 

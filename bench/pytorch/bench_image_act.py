@@ -1,5 +1,6 @@
 #!/usr/bin/python3
-"""PyTorch side of the image act() benchmark (bench/bench_image_act.cpp; CPU, float32).
+"""PyTorch side of the image act() benchmark (case act_image_64 of bench/CASES.md; bench_torch.py
+imports ImageActPolicy from here, so scripts/bench times it beside clam's; CPU, float32).
 
 The model is clam's RuntimePolicy<ImageActPolicy> at its defaults: a (1, 64, 64, 3) uint8 frame
 -> float / 255 -> IMPALA CNN (stages of conv 3x3 + max-pool 3/2 + two residual blocks; channels

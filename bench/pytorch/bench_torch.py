@@ -28,6 +28,7 @@ Timing: warm-up, then one time.perf_counter() sample per call (per pair of
 steps for mlp_clam_train_step, divided by 2), gc disabled while timing.
 """
 import argparse
+import copy
 import ctypes
 import gc
 import os
@@ -499,6 +500,24 @@ def case_act(paper):
     return fn
 
 
+def case_act_image():
+    """act_image_64: the image ACT policy of bench_image_act.py (clam's RuntimePolicy<ImageActPolicy>
+    at its defaults) on a (1, 64, 64, 3) uint8 frame; NCHW or channels_last, whichever is faster."""
+    from bench_image_act import ImageActPolicy  # same directory
+    model = ImageActPolicy().eval()
+    frame = torch.randint(0, 256, (1, 64, 64, 3), dtype=torch.uint8)
+
+    def make(channels_last):
+        # Module.to() converts in place: the channels_last variant gets its own copy.
+        m = copy.deepcopy(model).to(memory_format=torch.channels_last) if channels_last else model
+
+        def fn():
+            with torch.inference_mode():
+                return m(frame, channels_last)
+        return fn
+    return pick_faster([make(False), make(True)])
+
+
 # name -> (factory, divisor of each timed sample: calls per sample)
 CASES = {
     "linear_fwd": (case_linear_fwd, 1),
@@ -517,6 +536,7 @@ CASES = {
     "latent_policy_train_step": (case_latent_policy_train_step, 1),
     "act_paper": (lambda: case_act(True), 1),
     "act_controller": (lambda: case_act(False), 1),
+    "act_image_64": (case_act_image, 1),
 }
 
 
