@@ -16,9 +16,9 @@ namespace clam::examples {
 
 using Color = std::array<std::uint8_t, 3>;
 
-// The series colours (matplotlib's tab10), cycling.
+// The series colours (matplotlib's tab10, then the light half of tab20), cycling.
 inline Color series_color(std::size_t i) {
-  // Ten strong colours, then their light counterparts: the ablation charts have up to 12 series.
+  // The light half is there because the ablation charts have up to 12 series.
   static constexpr Color palette[] = {{31, 119, 180},  {255, 127, 14},  {44, 160, 44},   {214, 39, 40},   {148, 103, 189},
                                       {140, 86, 75},   {227, 119, 194}, {127, 127, 127}, {188, 189, 34},  {23, 190, 207},
                                       {174, 199, 232}, {255, 187, 120}, {152, 223, 138}, {255, 152, 150}, {197, 176, 213},

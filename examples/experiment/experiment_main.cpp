@@ -249,8 +249,7 @@ struct JobData {
 
 struct Job {
   std::string task, group, variant;  // variant: method name or ablation / sweep label
-  std::string method;                // the registry's name
-  clam::MethodConfig cfg;
+  clam::MethodConfig cfg;            // cfg.method: the registry's name
   JobData data;
   int seed = 0;
   // results
@@ -319,15 +318,13 @@ double stderr_of(const std::vector<double>& v) {
 std::string sweep_choice_table(const std::vector<Job>& jobs, const std::vector<std::string>& tasks, const std::vector<std::string>& methods,
                                const std::vector<clam::experiment::SweepPoint>& grid, int seeds, const fs::path& csv_path) {
   std::vector<clam::experiment::SweepTrial> trials;
-  for (const auto& j : jobs) trials.push_back({j.method, j.task, j.data.sweep_point, j.seed, j.holdout ? j.holdout->mse : NAN});
+  for (const auto& j : jobs) trials.push_back({j.cfg.method, j.task, j.data.sweep_point, j.seed, j.holdout ? j.holdout->mse : NAN});
   const auto chosen = clam::experiment::select_by_holdout(trials);
-  int default_point = 0;
-  for (std::size_t p = 0; p < grid.size(); ++p)
-    if (grid[p].lr_scale == 1.0 && grid[p].width == 256) default_point = int(p);
+  const int default_point = std::max(0, clam::experiment::default_point(grid));
   auto scores = [&](const std::string& m, const std::string& t, int p, double* holdout_mse) {
     std::vector<double> sc, ho;
     for (const auto& j : jobs)
-      if (j.method == m && j.task == t && j.data.sweep_point == p) {
+      if (j.cfg.method == m && j.task == t && j.data.sweep_point == p) {
         sc.push_back(j.score);
         ho.push_back(j.holdout ? j.holdout->mse : NAN);
       }
@@ -541,7 +538,6 @@ int main(int argc, char** argv) {
           j.task = t;
           j.group = group;
           j.variant = variant;
-          j.method = method;
           j.cfg = cfg;
           j.cfg.seed = static_cast<std::uint64_t>(s);
           j.data = data;
@@ -630,7 +626,7 @@ int main(int argc, char** argv) {
       }
       auto trained = clam::train_method(j.cfg, {&ts.unlabeled, lab, exp, holdout.num_episodes() > 0 ? &holdout : nullptr});
       if (holdout.num_episodes() > 0 && !trained.report.holdout_actions)  // the first job of each variant runs first: stops early
-        throw std::runtime_error("the sweep chooses on held-out action predictions, and " + j.method +
+        throw std::runtime_error("the sweep chooses on held-out action predictions, and " + j.cfg.method +
                                  " makes none (an IDM + decoder or a supervised IDM does: e.g. clam-mlp, lapo, vpt)");
       const double cpu1 = thread_cpu_seconds();
       const std::uint64_t eval_seed = 1000003ull * (j.seed + 1);

@@ -34,6 +34,13 @@ inline std::vector<SweepPoint> sweep_grid() {
   return g;
 }
 
+// The index of the point at the small scale's own settings (lr x1, width 256), -1 if the grid lacks it.
+inline int default_point(const std::vector<SweepPoint>& grid) {
+  for (std::size_t p = 0; p < grid.size(); ++p)
+    if (grid[p].lr_scale == 1.0 && grid[p].width == 256) return int(p);
+  return -1;
+}
+
 // Every hidden layer `h` wide; embeddings (decoder, policy) h / 2, as the state scale has them.
 inline void with_width(MethodConfig& c, Index h) {
   c.sizes.idm_hidden = c.sizes.fdm_hidden = c.sizes.policy_hidden = c.sizes.decoder_hidden = {h, h};
