@@ -19,6 +19,7 @@
 #include <clam/nn/conv2d.hpp>
 #include <clam/nn/space_time_block.hpp>
 #include <clam/train/stage1_trainer.hpp>
+#include <clam/train/supervised.hpp>
 
 #ifdef EIGEN_USE_BLAS
 extern "C" void openblas_set_num_threads(int);
@@ -202,20 +203,19 @@ struct MlpClamCase {
 struct LatentPolicyCase {
   static constexpr int div = 1;
   using P = MlpNet<F>;
-  Network<P> net{mlp_policy_config<F>(paper_sizes(), LAT), 1};
-  AdamW<F> opt{{3e-4, 0.9, 0.999, 1e-8, 1e-3}};
-  Mat<F> o = randn(OBS, B, 2), z = randn(LAT, B, 3), y, g;
-  Rng rng{5};
-  Context ctx = Context::train(rng);
-  P::Cache c;
-  // The body of SupervisedTrainer::fit's loop (clip 0), on a fixed batch.
-  void operator()() {
-    net.zero_grad();
-    net.forward(o, y, c, ctx);
-    MseLoss::forward_backward<F>(y, z, &g);
-    net.backward(o, y, g, nullptr, c, ctx);
-    opt.step(net.params());
+  static SupervisedTrainer<P>::Config config() {
+    SupervisedTrainer<P>::Config c;
+    c.optim = {3e-4, 0.9, 0.999, 1e-8, 1e-3};
+    c.clip = 0;
+    c.log.quiet = true;
+    return c;
   }
+  Network<P> net{mlp_policy_config<F>(paper_sizes(), LAT), 1};
+  SupervisedTrainer<P> tr{net, config()};
+  Mat<F> o = randn(OBS, B, 2), z = randn(LAT, B, 3);
+  Rng rng{5};
+  // SupervisedTrainer::step, the body of fit's loop (clip 0; data-parallel in OpenMP builds), on a fixed batch.
+  void operator()() { tr.step(o, z, nullptr, 1.0, rng); }
 };
 
 // act() at batch 1 through RuntimePolicy: normalise -> latent policy -> decoder (tanh) -> action.

@@ -79,6 +79,7 @@ TEST_CASE("an image policy converts the uint8 frame as FrameStore does, then run
                                       {parts.on.stddev()(0), parts.on.stddev()(1), parts.on.stddev()(2)});
     Mat<float> x, plan, z, a;
     const Index id = 0;
+    const SingleThreadedProducts as_act;  // the products as act() runs them (few-columns kernel included)
     store.gather_frames(std::span<const Index>(&id, 1), x);
     typename Img::Cache c;
     parts.pol.forward(x, plan, c, Context::eval());

@@ -57,7 +57,8 @@ void check_layer(const char* what, const typename L::Config& cfg, const Mat<F>& 
 TEST_CASE("product_into / product_add: bitwise Eigen's product, and no allocation for large products after warm-up") {
   // Shapes around Eigen's thresholds (coefficient-based below 20, GEMV for one column) and large
   // ones whose packed blocks exceed the 128 KB stack limit; operands as matrices, maps and blocks.
-  const Index shapes[][3] = {{3, 4, 5}, {7, 1, 30}, {1, 9, 40}, {17, 17, 32}, {512, 204, 128}, {128, 204, 512}, {2048, 5, 512}, {33, 70, 300}};
+  // (Products of 2-8 columns with a lhs of at least 64 x 64 take the few-columns kernel: next test.)
+  const Index shapes[][3] = {{3, 4, 5}, {7, 1, 30}, {1, 9, 40}, {17, 17, 32}, {512, 204, 128}, {128, 204, 512}, {2048, 9, 512}, {33, 70, 300}, {40, 5, 512}};
   for (const auto& s : shapes) {
     const Index m = s[0], n = s[1], k = s[2];
     const Mat<F> A = random_input(m + 3, k, 20), Bm = random_input(k, n, 21);
@@ -73,6 +74,14 @@ TEST_CASE("product_into / product_add: bitwise Eigen's product, and no allocatio
     MatMap<F> view(ours.data(), m, n);
     product_into(view, a, Bm);
     CHECK(ours == ref);
+    // Transposed operands (the backward products: dW = g x^T, dx = W^T g) go through the same entry point.
+    const Mat<F> At = random_input(k, m, 25), Bt = random_input(n, k, 26);
+    ref.noalias() = At.transpose() * Bt.transpose();
+    product_into(ours, At.transpose(), Bt.transpose());
+    CHECK(ours == ref);
+    acc_ref.noalias() += a * Bt.transpose();
+    product_add(acc, a, Bt.transpose());
+    CHECK(acc == acc_ref);
   }
   const Mat<F> W = random_input(512, 128, 23), X = random_input(128, 204, 24);
   Mat<F> Y(512, 204), Yref(512, 204);
@@ -83,6 +92,47 @@ TEST_CASE("product_into / product_add: bitwise Eigen's product, and no allocatio
            for (int i = 0; i < 3; ++i) product_into(Y, W, X);
          }));
   CHECK(Y == Yref);
+  const Mat<F> G = random_input(512, 204, 27);
+  Mat<F> dW(512, 128), dX(128, 204);
+  product_into(dW, G, X.transpose());
+  product_into(dX, W.transpose(), G);
+  report("product_into with transposed operands (dW, dx)", noalloc::guarded([&] {
+           product_into(dW, G, X.transpose());
+           product_into(dX, W.transpose(), G);
+         }));
+}
+
+TEST_CASE("products of 2-8 columns (the few-columns kernel): the double-precision product, row tails, blocks, no allocation") {
+  // m covers full register blocks, single packets and scalar tails for every packet width.
+  const Index ms[] = {64, 67, 130, 515, 2048}, ks[] = {64, 100, 512};
+  for (Index m : ms)
+    for (Index k : ks)
+      for (Index n = 2; n <= 8; ++n) {
+        const Mat<F> A = random_input(m + 5, k + 1, 30), Bfull = random_input(k + 2, n, 31);
+        const auto a = A.block(3, 1, m, k);  // outer stride m + 5
+        const auto b = Bfull.topRows(k);     // outer stride k + 2
+        REQUIRE(detail::few_columns_sizes(m, n, k));
+        const Eigen::MatrixXd ref = a.cast<double>() * b.cast<double>();
+        const Eigen::MatrixXd bound = a.cast<double>().cwiseAbs() * b.cast<double>().cwiseAbs();
+        Mat<F> ours(m, n), acc = random_input(m, n, 32);
+        const Mat<F> acc0 = acc;
+        product_into(ours, a, b);
+        product_add(acc, a, b);
+        INFO(m << "x" << n << "x" << k);
+        // The worst-case float error of a k-term sum is k u sum |a||b| (u = 2^-24); one wrong term
+        // costs about sum |a||b| / k, far above it.
+        const double tol = static_cast<double>(k + 1) * 6e-8;
+        CHECK(((ours.cast<double>() - ref).cwiseAbs().array() <= tol * bound.array()).all());
+        CHECK(((acc.cast<double>() - acc0.cast<double>() - ref).cwiseAbs().array() <= tol * (bound.array() + acc0.cast<double>().cwiseAbs().array())).all());
+        Mat<F> again(m, n);
+        product_into(again, a, b);
+        CHECK(again == ours);  // deterministic
+      }
+  const Mat<F> W = random_input(2048, 512, 33), X = random_input(512, 5, 34);
+  Mat<F> Y(2048, 5);
+  report("product_into 2048x512 * 512x5", noalloc::guarded([&] {
+           for (int i = 0; i < 3; ++i) product_into(Y, W, X);
+         }));
 }
 
 TEST_CASE("Conv2d and MaxPool2d eval forward allocate nothing after warm-up") {

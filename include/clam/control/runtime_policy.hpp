@@ -11,7 +11,8 @@
 // every call), open loop (all k steps, then re-plan), or ACT's temporal ensembling (re-plan every
 // call; the action for time t is the mean of every prediction made for t, weighted by
 // w_i = exp(-m i) with w_0 the oldest prediction; m = Spec::ensemble_decay, 0.01 by default).
-// act() allocates nothing after construction. Saved and loaded as one checkpoint that also
+// act() allocates nothing after construction, also in OpenMP builds where Eigen threads its
+// products: its products run on the calling thread (SingleThreadedProducts). Saved and loaded as one checkpoint that also
 // stores the network configurations, so load() needs no sizes from the caller.
 #include <algorithm>
 #include <cmath>
@@ -25,6 +26,7 @@
 
 #include "../core/checked_size.hpp"
 #include "../core/error.hpp"
+#include "../core/gemm.hpp"
 #include "../core/network.hpp"
 #include "../data/frame_store.hpp"
 #include "../data/normalizer.hpp"
@@ -125,6 +127,7 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
     if (spec_.images())
       throw ShapeError("RuntimePolicy::act: this policy reads " + spec_.frame.str() + " uint8 frames; pass the frame's bytes");
     check_sizes(observation.size(), action.size(), "values");
+    const SingleThreadedProducts one_thread;  // no OpenMP team, no allocation (core/gemm.hpp)
     if (plans_now()) {
       const Eigen::Map<const Vec<T>> o(observation.data(), spec_.obs_dim);
       auto col = obs_.col(0);
@@ -138,6 +141,7 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
     if (!spec_.images())
       throw ShapeError("RuntimePolicy::act: this policy reads state vectors of " + std::to_string(spec_.obs_dim) + " values, not frames");
     check_sizes(frame.size(), action.size(), "bytes");
+    const SingleThreadedProducts one_thread;  // no OpenMP team, no allocation (core/gemm.hpp)
     T* x = obs_.data();
     const Index C = spec_.frame.channels, D = spec_.obs_dim;
     if (plans_now()) {

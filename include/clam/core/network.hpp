@@ -2,6 +2,7 @@
 // Network<Net>: owns a layer (usually a composite) together with its parameter buffer.
 // This is "one model": the unit an optimizer steps, a checkpoint stores, and a trainer holds.
 #include <cstdint>
+#include <string_view>
 #include <utility>
 
 #include "layer.hpp"
@@ -64,6 +65,31 @@ class Network {
   void zero_grad() {
     CLAM_PHASE("zero_grad");
     params_.zero_grad();
+  }
+
+  // Makes this network a gradient replica of `master` (same configuration): its parameters read
+  // master's values (and buffers) in place and keep their own gradients. Data-parallel training
+  // runs a replica's forward and backward on part of a batch on another thread, then adds its
+  // gradients to master's (ParameterSet::add_grads_from); nothing is copied per step. The binding
+  // holds until master's buffers are replaced (Network assignment, a checkpoint load): bind again
+  // before each use.
+  void share_values_of(Network& master) {
+    if (master.params_.buffer_size() != params_.buffer_size() || master.buffers_.buffer_size() != buffers_.buffer_size())
+      throw ShapeError("Network::share_values_of: the two networks have different parameter layouts");
+    std::size_t i = 0;
+    const auto& e = params_.entries();
+    net_.visit_params([&](std::string_view, Param<Scalar>& p) {
+      p.bind(master.params_.values() + e[i].offset, params_.grads() + e[i].offset);
+      ++i;
+    });
+    if constexpr (HasBuffers<Net>) {
+      std::size_t j = 0;
+      const auto& eb = buffers_.entries();
+      net_.visit_buffers([&](std::string_view, Param<Scalar>& p) {
+        p.bind(master.buffers_.values() + eb[j].offset, buffers_.grads() + eb[j].offset);
+        ++j;
+      });
+    }
   }
 
  private:

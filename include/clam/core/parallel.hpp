@@ -57,4 +57,35 @@ void for_chunks(std::size_t n, std::size_t chunk, F&& f, std::size_t min_element
   }
 }
 
+// Threads for `tasks` independent tasks of substantial work each (a chunk of a convolution): up
+// to omp_get_max_threads(), 1 without OpenMP, inside a parallel region, or when there is one task.
+inline int workers_for(std::size_t tasks) {
+#ifdef _OPENMP
+  if (tasks > 1 && !omp_in_parallel()) return static_cast<int>(std::min<std::size_t>(tasks, static_cast<std::size_t>(std::max(1, omp_get_max_threads()))));
+#else
+  (void)tasks;
+#endif
+  return 1;
+}
+
+// Calls f(task, worker) for every task in [0, tasks) on `workers` threads (static schedule;
+// worker in [0, workers) indexes the caller's per-thread scratch). The callable must not throw.
+template <class F>
+void for_tasks(std::size_t tasks, int workers, F&& f) {
+#ifdef _OPENMP
+  if (workers > 1) {
+#pragma omp parallel num_threads(workers)
+    {
+      const int w = omp_get_thread_num();
+#pragma omp for schedule(static)
+      for (long t = 0; t < static_cast<long>(tasks); ++t) f(static_cast<std::size_t>(t), w);
+    }
+    return;
+  }
+#else
+  (void)workers;
+#endif
+  for (std::size_t t = 0; t < tasks; ++t) f(t, 0);
+}
+
 }  // namespace clam::parallel

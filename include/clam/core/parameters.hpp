@@ -168,6 +168,15 @@ class ParameterSet {
     T* g = grads_.data();
     parallel::for_chunks(grads_.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) { std::fill(g + b, g + e, T(0)); });
   }
+  // grads += o's grads (the same layout): a gradient replica's contribution (Network::share_values_of).
+  void add_grads_from(const ParameterSet& o) {
+    if (o.grads_.size() != grads_.size()) throw ShapeError("ParameterSet::add_grads_from: layouts differ");
+    T* g = grads_.data();
+    const T* h = o.grads_.data();
+    parallel::for_chunks(grads_.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) g[i] += h[i];
+    });
+  }
   void copy_values_from(const ParameterSet& o) {
     if (o.values_.size() != values_.size()) throw ShapeError("ParameterSet::copy_values_from: layouts differ");
     std::copy(o.values_.begin(), o.values_.end(), values_.begin());  // in place: the views stay valid

@@ -138,6 +138,13 @@ class LatentActionModel {
     quant_.zero_grad();
     decoder_.zero_grad();
   }
+  // Makes this model (a copy of `master`) a gradient replica of it, part by part (Network::share_values_of).
+  void share_values_of(LatentActionModel& master) {
+    idm_.share_values_of(master.idm_);
+    fdm_.share_values_of(master.fdm_);
+    quant_.share_values_of(master.quant_);
+    decoder_.share_values_of(master.decoder_);
+  }
 
   void save(Checkpoint& ck, const std::string& prefix = "lam.") const {
     ck.set_meta(prefix + "obs_dim", std::to_string(cfg_.obs_dim));

@@ -127,7 +127,7 @@ class MultiHeadAttention {
     const auto w = in_w_.value().middleRows(first * d, count * d);
     {
       CLAM_PHASE("gemm dW");
-      in_w_.grad().middleRows(first * d, count * d).noalias() += dout * x.transpose();
+      product_add(in_w_.grad().middleRows(first * d, count * d), dout, x.transpose());
     }
     {
       CLAM_PHASE("bias grad");
@@ -137,9 +137,9 @@ class MultiHeadAttention {
     CLAM_PHASE("gemm dx");
     if (!accumulate) {
       ensure_shape(*dx, d, x.cols());
-      dx->noalias() = w.transpose() * dout;
+      product_into(*dx, w.transpose(), dout);
     } else {
-      dx->noalias() += w.transpose() * dout;
+      product_add(*dx, w.transpose(), dout);
     }
   }
 

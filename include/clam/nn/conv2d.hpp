@@ -14,13 +14,21 @@
 // kernel hangs over the border). Chunks of about kChunkColumns output pixels keep the column
 // matrix cache-sized; backward rebuilds a chunk's columns instead of keeping all of them. A 1x1
 // convolution with stride 1 and no padding is a plain product on the input (no copy).
+// With OpenMP the chunks are spread over the threads, each chunk's products on its own thread
+// (Eigen's split of one product with 16-32 output rows leaves one thread all the rows and both
+// waiting on each other); the weight and bias gradients are summed per chunk and the partials
+// added in chunk order, so results do not depend on the thread count. Inside a
+// SingleThreadedProducts scope (RuntimePolicy::act) everything stays on the calling thread, and in
+// EIGEN_USE_BLAS builds the chunks run in turn (the BLAS threads each product).
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <vector>
 
 #include "../core/error.hpp"
 #include "../core/gemm.hpp"
 #include "../core/layer.hpp"
+#include "../core/parallel.hpp"
 
 namespace clam {
 
@@ -34,7 +42,9 @@ class Conv2d {
     bool bias = true;
   };
   struct Cache {
-    Mat<T> cols, dcols;  // one chunk of im2col columns (k*k*Cin, chunk pixels) and its gradient
+    // Per worker thread: one chunk of im2col columns (k*k*Cin, chunk pixels) and its gradient.
+    std::vector<Mat<T>> cols, dcols;
+    Mat<T> dw, db;  // backward: the weight (Cout, K) and bias (Cout, 1) gradient of each chunk, side by side
   };
   static constexpr Index kChunkColumns = 4096;
 
@@ -70,10 +80,11 @@ class Conv2d {
       apply(ConstMatMap<T>(x.data(), cfg_.in_channels, B * npix), ym);
       return;
     }
-    for_each_chunk(B, [&](Index b0, Index nb) {
-      im2col(x, b0, nb, c.cols);
+    for_each_chunk(B, c, [&](Index, Index b0, Index nb, int w) {
+      Mat<T>& cols = c.cols[static_cast<std::size_t>(w)];
+      im2col(x, b0, nb, cols);
       MatMap<T> ym(y.data() + b0 * npix * cout, cout, nb * npix);
-      apply(c.cols, ym);
+      apply(cols, ym);
     });
   }
 
@@ -90,16 +101,25 @@ class Conv2d {
       if (dx) MatMap<T>(dx->data(), cfg_.in_channels, B * npix).noalias() = weight_.value().transpose() * g;
       return;
     }
-    for_each_chunk(B, [&](Index b0, Index nb) {
+    const Index K = patch_rows(), nchunks = chunks(B);
+    ensure_shape(c.dw, cout, K * nchunks);
+    ensure_shape(c.db, cout, nchunks);
+    for_each_chunk(B, c, [&](Index chunk, Index b0, Index nb, int w) {
       const ConstMatMap<T> g(dy.data() + b0 * npix * cout, cout, nb * npix);
-      im2col(x, b0, nb, c.cols);
-      weight_.grad().noalias() += g * c.cols.transpose();
-      if (cfg_.bias) bias_.grad().col(0) += g.rowwise().sum();
+      Mat<T>& cols = c.cols[static_cast<std::size_t>(w)];
+      im2col(x, b0, nb, cols);
+      product_into(c.dw.middleCols(chunk * K, K), g, cols.transpose());
+      if (cfg_.bias) c.db.col(chunk) = g.rowwise().sum();
       if (!dx) return;
-      ensure_shape(c.dcols, patch_rows(), nb * npix);
-      c.dcols.noalias() = weight_.value().transpose() * g;
-      col2im(c.dcols, b0, nb, *dx);
+      Mat<T>& dcols = c.dcols[static_cast<std::size_t>(w)];
+      ensure_shape(dcols, K, nb * npix);
+      product_into(dcols, weight_.value().transpose(), g);
+      col2im(dcols, b0, nb, *dx);
     });
+    for (Index chunk = 0; chunk < nchunks; ++chunk) {
+      weight_.grad() += c.dw.middleCols(chunk * K, K);
+      if (cfg_.bias) bias_.grad().col(0) += c.db.col(chunk);
+    }
   }
 
   Param<T>& weight() { return weight_; }
@@ -149,11 +169,26 @@ class Conv2d {
     }
   }
 
+  Index images_per_chunk() const { return std::max<Index>(1, kChunkColumns / (out_height() * out_width())); }
+  Index chunks(Index B) const { return (B + images_per_chunk() - 1) / images_per_chunk(); }
+  // f(chunk, first image, images, worker) for every chunk of the batch, on the threads
+  // parallel::workers_for gives (one inside a SingleThreadedProducts scope), each chunk's products
+  // on its own thread; c's per-worker buffers are made here.
   template <class F>
-  void for_each_chunk(Index B, F&& f) const {
-    const Index npix = out_height() * out_width();
-    const Index per = std::max<Index>(1, kChunkColumns / npix);
-    for (Index b0 = 0; b0 < B; b0 += per) f(b0, std::min(per, B - b0));
+  void for_each_chunk(Index B, Cache& c, F&& f) const {
+    const Index per = images_per_chunk(), n = chunks(B);
+#ifdef EIGEN_USE_BLAS
+    const int workers = 1;  // the BLAS threads each product itself and is never called from a parallel region
+#else
+    const int workers = SingleThreadedProducts::active() ? 1 : parallel::workers_for(static_cast<std::size_t>(n));
+#endif
+    if (c.cols.size() < static_cast<std::size_t>(workers)) c.cols.resize(static_cast<std::size_t>(workers));
+    if (c.dcols.size() < static_cast<std::size_t>(workers)) c.dcols.resize(static_cast<std::size_t>(workers));
+    parallel::for_tasks(static_cast<std::size_t>(n), workers, [&](std::size_t t, int w) {
+      const SingleThreadedProducts one_thread;  // this chunk's products on this thread, from its workspace
+      const Index chunk = static_cast<Index>(t), b0 = chunk * per;
+      f(chunk, b0, std::min(per, B - b0), w);
+    });
   }
 
   // f(offset in image b's column, offset in the column matrix, run length) for every kernel row

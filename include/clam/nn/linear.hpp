@@ -74,7 +74,7 @@ class Linear {
   void backward(const X& x, const Mat<T>& dy) {
     {
       CLAM_PHASE("gemm dW");
-      weight_.grad().noalias() += dy * x.transpose();
+      product_add(weight_.grad(), dy, x.transpose());
     }
     if (cfg_.bias) {
       CLAM_PHASE("bias grad");
@@ -85,7 +85,7 @@ class Linear {
   void backward(const X& x, const Mat<T>& dy, DX&& dx) {
     backward(x, dy);
     CLAM_PHASE("gemm dx");
-    dx.noalias() = weight_.value().transpose() * dy;
+    product_into(dx, weight_.value().transpose(), dy);
   }
 
   Param<T>& weight() { return weight_; }

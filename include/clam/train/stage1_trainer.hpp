@@ -9,10 +9,27 @@
 // train_decoder_frozen() fits the decoder afterwards on a frozen IDM.
 // Defaults follow the reference implementation: LAM AdamW 3e-4 / wd 1e-3 with linear warm-up,
 // decoder AdamW 1e-3 / wd 0.01, gradient clip 1.0, batch 128, K = 2, beta = 1.
+// Data-parallel steps (OpenMP builds, Config::threads): the batch's columns are split over the
+// threads; each thread runs the forward and backward passes of its columns on a gradient replica
+// of the model (LatentActionModel::share_values_of: the same parameter values, its own gradients,
+// caches and dropout stream), with its products on its own thread; the replicas' gradients are
+// added to the model's and the clipped update is made once, as on one thread. The loss of each
+// part is weighted by its share of the columns, so the summed gradient is the full batch's (the
+// losses are means over columns). Results depend on the thread count (sums in another order,
+// other dropout draws), not on timing. Kept on one thread: quantizers with buffers or training
+// state (a VQ codebook updated from the whole batch's z_e), quantizers with an auxiliary gradient
+// (its 1 / batch factor is per part), EIGEN_USE_BLAS builds (the BLAS threads each product and is
+// never called from a parallel region), phase-timing builds, and batches too small to split.
+#include <algorithm>
 #include <cstdint>
+#include <exception>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "../core/error.hpp"
+#include "../core/gemm.hpp"
+#include "../core/parallel.hpp"
 #include "../core/phase_timer.hpp"
 #include "../data/window_sampler.hpp"
 #include "../io/checkpoint.hpp"
@@ -57,6 +74,9 @@ class Stage1Trainer {
     // Image data: random-shift augmentation of every training batch, one shift per window
     // (data/random_shift.hpp; pad 0 = off). Held-out scoring and annotation are never shifted.
     RandomShift shift{};
+    // Threads of a data-parallel step (OpenMP builds only; see the top of this file): 0 = OpenMP's
+    // own count (omp_get_max_threads), 1 = one thread. Without OpenMP every step runs on one.
+    int threads = 0;
     LogOptions log{};
   };
 
@@ -70,6 +90,7 @@ class Stage1Trainer {
     require(cfg_.decoder_every >= 1, "Stage1Trainer: decoder_every (K) must be >= 1 (got " + std::to_string(cfg_.decoder_every) + ")");
     require(cfg_.beta >= 0, "Stage1Trainer: beta must be >= 0");
     require(cfg_.clip >= 0, "Stage1Trainer: clip must be >= 0");
+    require(cfg_.threads >= 0, "Stage1Trainer: threads must be >= 0 (0: OpenMP's count; got " + std::to_string(cfg_.threads) + ")");
     require_observations_fit(lam, unlabeled, "Stage1Trainer: the unlabelled set");
     require_observations_fit(lam, labeled, "Stage1Trainer: the labelled set");
     if (labeled.act_dim() != lam.act_dim())
@@ -81,6 +102,8 @@ class Stage1Trainer {
   const Config& config() const { return cfg_; }
   std::int64_t step() const { return step_; }
   const Stage1Stats& stats() const { return stats_; }
+  // Threads the last train_step() ran its passes on (1 unless it was data-parallel).
+  int last_step_threads() const { return last_threads_; }
 
   // One iteration of Algorithm 1 (1-based iteration number = step() after the call). The
   // clipping is folded into the optimizer updates (optim/scaled_step.hpp), and the decoder's
@@ -99,16 +122,24 @@ class Stage1Trainer {
       CLAM_PHASE("gather batch");
       unl_.next_batch(cfg_.batch_size, window_);
     }
-    T aux = 0;
-    const T recon = lam_->template reconstruction_pass<Loss>(window_, cache_, ctx, T(1), &aux);
-    lam_->quantizer().net().update(cache_.z_e, cache_.quant);
-    T action = 0;
-    if (decoder_update) {
+    T aux = 0, recon = 0, action = 0;
+    last_threads_ = data_parallel_workers();
+    if (const int workers = last_threads_; workers > 1) {
       {
         CLAM_PHASE("gather batch");
-        lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
+        if (decoder_update) lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
       }
-      action = lam_->template action_pass<Loss>(lab_window_, lab_actions_, cache_, ctx, T(cfg_.beta), true);
+      data_parallel_passes(workers, decoder_update, recon, aux, action);
+    } else {
+      recon = lam_->template reconstruction_pass<Loss>(window_, cache_, ctx, T(1), &aux);
+      lam_->quantizer().net().update(cache_.z_e, cache_.quant);
+      if (decoder_update) {
+        {
+          CLAM_PHASE("gather batch");
+          lab_.next_batch(cfg_.decoder_batch_size, lab_window_, &lab_actions_);
+        }
+        action = lam_->template action_pass<Loss>(lab_window_, lab_actions_, cache_, ctx, T(cfg_.beta), true);
+      }
     }
     const double f = sched_.factor(step_ - 1);
     // A quantizer with parameters (a VQ codebook learned by gradient) is stepped with the LAM;
@@ -217,6 +248,91 @@ class Stage1Trainer {
   // keeps the name of earlier checkpoints: "trainer.quantizer_rng".
   using Quant = typename Lam::QuantNet;
   static constexpr const char* kQuantizerState = "trainer.quantizer_";
+  // Threads for this step's passes (1: the plain path).
+  int data_parallel_workers() const {
+#if defined(_OPENMP) && !defined(CLAM_PHASE_TIMING) && !defined(EIGEN_USE_BLAS)
+    if constexpr (requires(Lam& l) { l.share_values_of(l); }) {
+      if (HasBuffers<Quant> || HasTrainingState<Quant> || quantizer_has_aux_gradient(lam_->quantizer().net())) return 1;
+      constexpr Index kMinColumns = 8;  // per thread: fewer and the split costs more than it gains
+      const Index most = std::min(cfg_.batch_size, cfg_.decoder_batch_size) / kMinColumns;
+      const int want = cfg_.threads > 0 ? cfg_.threads : parallel::workers_for(std::size_t(1) << 20);
+      return static_cast<int>(std::max<Index>(1, std::min<Index>(want, most)));
+    }
+#endif
+    return 1;
+  }
+
+  // One thread's share of a data-parallel step.
+  struct Part {
+    Rng rng{0};
+    typename Lam::Cache cache;
+    Mat<T> window, lab_window, lab_actions;
+    T recon = 0, aux = 0, action = 0;
+    std::exception_ptr error;
+  };
+  // The reconstruction pass (and, on a decoder step, the joint action pass) over window_ (and
+  // lab_window_) split by columns over `workers` threads; the model's gradients end up as the
+  // sum of all parts', recon / aux / action as the column-weighted means.
+  void data_parallel_passes(int workers, bool decoder_update, T& recon, T& aux, T& action) {
+    if constexpr (requires(Lam& l) { l.share_values_of(l); }) {
+      const auto W = static_cast<std::size_t>(workers);
+      while (replicas_.size() + 1 < W) replicas_.push_back(*lam_);
+      parts_.resize(W);
+      for (std::size_t w = 0; w < W; ++w) parts_[w].rng = Rng(rng_());  // each part its own dropout stream
+      for (std::size_t w = 1; w < W; ++w) replicas_[w - 1].share_values_of(*lam_);  // rebound every step: loads replace buffers
+      const Index B = window_.cols(), BL = decoder_update ? lab_window_.cols() : 0;
+      auto first = [&](Index n, std::size_t w) { return n * static_cast<Index>(w) / workers; };
+      parallel::for_tasks(W, workers, [&](std::size_t w, int) {
+        Part& p = parts_[w];
+        try {
+          const SingleThreadedProducts one_thread;  // this part's products on this thread
+          Lam& m = w == 0 ? *lam_ : replicas_[w - 1];
+          if (w > 0) {
+            m.idm().zero_grad();
+            m.fdm().zero_grad();
+            m.quantizer().zero_grad();
+            if (decoder_update) m.decoder().zero_grad();
+          }
+          const Context ctx = Context::train(p.rng);
+          const Index b0 = first(B, w), n = first(B, w + 1) - b0;
+          p.window = window_.middleCols(b0, n);
+          p.recon = m.template reconstruction_pass<Loss>(p.window, p.cache, ctx, T(n) / T(B), &p.aux);
+          p.action = 0;
+          if (decoder_update) {
+            const Index l0 = first(BL, w), nl = first(BL, w + 1) - l0;
+            p.lab_window = lab_window_.middleCols(l0, nl);
+            p.lab_actions = lab_actions_.middleCols(l0, nl);
+            p.action = m.template action_pass<Loss>(p.lab_window, p.lab_actions, p.cache, ctx, T(cfg_.beta) * T(nl) / T(BL), true);
+          }
+        } catch (...) {
+          p.error = std::current_exception();
+        }
+      });
+      for (auto& p : parts_)
+        if (p.error) std::rethrow_exception(std::exchange(p.error, nullptr));
+      recon = aux = action = 0;
+      for (std::size_t w = 0; w < W; ++w) {
+        const T share = T(first(B, w + 1) - first(B, w)) / T(B);
+        recon += share * parts_[w].recon;
+        aux += share * parts_[w].aux;
+        if (decoder_update) action += T(first(BL, w + 1) - first(BL, w)) / T(BL) * parts_[w].action;
+      }
+      for (std::size_t w = 1; w < W; ++w) {
+        Lam& r = replicas_[w - 1];
+        lam_->idm().params().add_grads_from(r.idm().params());
+        lam_->fdm().params().add_grads_from(r.fdm().params());
+        lam_->quantizer().params().add_grads_from(r.quantizer().params());
+        if (decoder_update) lam_->decoder().params().add_grads_from(r.decoder().params());
+      }
+    } else {
+      (void)workers;
+      (void)decoder_update;
+      (void)recon;
+      (void)aux;
+      (void)action;
+    }
+  }
+
   // The decoder's clipped update (its own norm and optimizer).
   void step_decoder() {
     const T coef = cfg_.clip > 0 ? clip_coefficient(T(cfg_.clip), grad_norm(lam_->decoder().params())) : T(1);
@@ -232,6 +348,9 @@ class Stage1Trainer {
   Stage1Stats stats_;
   typename Lam::Cache cache_;
   Mat<T> window_, lab_window_, lab_actions_;
+  std::vector<Lam> replicas_;  // data-parallel steps: gradient replicas for threads 1 .. workers - 1
+  std::vector<Part> parts_;
+  int last_threads_ = 1;
 };
 
 }  // namespace clam

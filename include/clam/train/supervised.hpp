@@ -3,12 +3,23 @@
 // X (in, n). Trains the latent policy (stage 2), the BC / VPT / BC-Expert policies, the VPT IDM,
 // the LAPA action head and a post-hoc action decoder. Seeded shuffling, warm-up, clipping.
 // Inputs and targets come from matrices or from a BatchSource that gathers them per batch.
+// In OpenMP builds an update is data-parallel (Config::threads), as Stage1Trainer's: the batch's
+// columns are split over the threads, each computes its part's gradients on a gradient replica of
+// the network (Network::share_values_of) with its own dropout stream, and one clipped update is
+// made from their sum (the full batch's gradient to float rounding; the loss is a mean over
+// columns). Masked batches, EIGEN_USE_BLAS and phase-timing builds, and batches under 16 columns
+// stay on one thread.
+#include <algorithm>
 #include <cstdint>
+#include <exception>
 #include <numeric>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "../core/error.hpp"
+#include "../core/gemm.hpp"
+#include "../core/parallel.hpp"
 #include "../core/network.hpp"
 #include "../core/layer.hpp"
 #include "../loss/loss.hpp"
@@ -39,6 +50,8 @@ class SupervisedTrainer {
     std::int64_t warmup_steps = 0;
     double clip = 1.0;  // 0 disables clipping
     std::uint64_t seed = 0;
+    // Threads of a data-parallel update (OpenMP builds only): 0 = OpenMP's count, 1 = one thread.
+    int threads = 0;
     std::string name = "supervised";
     LogOptions log{};
   };
@@ -46,8 +59,39 @@ class SupervisedTrainer {
   SupervisedTrainer(Network<Net>& net, Config cfg) : net_(&net), cfg_(std::move(cfg)), opt_(cfg_.optim) {
     require(cfg_.steps >= 0, cfg_.name + ": steps must be >= 0");
     require(cfg_.batch_size > 0, cfg_.name + ": batch_size must be positive (got " + std::to_string(cfg_.batch_size) + ")");
+    require(cfg_.threads >= 0, cfg_.name + ": threads must be >= 0 (0: OpenMP's count; got " + std::to_string(cfg_.threads) + ")");
   }
   Optimizer& optimizer() { return opt_; }
+  // Threads the last update ran its passes on (1 unless it was data-parallel).
+  int last_step_threads() const { return last_threads_; }
+
+  // One update on the batch (xb, yb) (and the loss weights `mask`, if given), with learning-rate
+  // factor `lr_factor` and `drop_rng` for dropout: what fit() does per step, for callers that
+  // batch their own data. Returns the batch's loss.
+  double step(const Mat<T>& xb, const Mat<T>& yb, const Mat<T>* mask, double lr_factor, Rng& drop_rng) {
+    net_->zero_grad();
+    double loss = 0;
+    last_threads_ = mask ? 1 : data_parallel_workers(xb.cols());
+    if (last_threads_ > 1) {
+      loss = data_parallel_pass(last_threads_, xb, yb, drop_rng);
+    } else {
+      const Context ctx = Context::train(drop_rng);
+      net_->forward(xb, pred_, cache_, ctx);
+      if (mask) {
+        if constexpr (requires { Loss::template forward_backward<T>(pred_, yb, &grad_, T(1), mask); })
+          loss = Loss::template forward_backward<T>(pred_, yb, &grad_, T(1), mask);
+        else
+          throw ConfigError(cfg_.name + ": the loss takes no mask, and this batch source is masked");
+      } else {
+        loss = Loss::template forward_backward<T>(pred_, yb, &grad_);
+      }
+      net_->backward(xb, pred_, grad_, nullptr, cache_, ctx);
+    }
+    // clip_grad_norm folded into the update (optim/scaled_step.hpp)
+    const T coef = cfg_.clip > 0 ? clip_coefficient(T(cfg_.clip), grad_norm(net_->params())) : T(1);
+    step_scaled(opt_, net_->params(), lr_factor, coef);
+    return loss;
+  }
 
   // Returns the final running-average loss.
   double fit(const Mat<T>& X, const Mat<T>& Y) {
@@ -71,8 +115,7 @@ class SupervisedTrainer {
     std::size_t pos = order.size();
     const LrSchedule sched = cfg_.warmup_steps > 0 ? LrSchedule::linear_warmup(cfg_.warmup_steps) : LrSchedule::constant();
     ProgressLog log(cfg_.name, cfg_.steps, {"loss"}, cfg_.log.every, cfg_.log.csv, cfg_.log.quiet ? nullptr : stderr);
-    Mat<T> xb, yb, mask, pred, grad;
-    typename Net::Cache cache;
+    Mat<T> xb, yb, mask;
     double avg = 0;
     for (std::int64_t step = 0; step < cfg_.steps; ++step) {
       for (Index j = 0; j < b; ++j) {
@@ -83,22 +126,7 @@ class SupervisedTrainer {
         ids[static_cast<std::size_t>(j)] = order[pos++];
       }
       src.gather(ids, xb, yb, src.masked() ? &mask : nullptr);
-      const Context ctx = Context::train(drop_rng);
-      net_->zero_grad();
-      net_->forward(xb, pred, cache, ctx);
-      double loss = 0;
-      if (src.masked()) {
-        if constexpr (requires { Loss::template forward_backward<T>(pred, yb, &grad, T(1), &mask); })
-          loss = Loss::template forward_backward<T>(pred, yb, &grad, T(1), &mask);
-        else
-          throw ConfigError(cfg_.name + ": the loss takes no mask, and this batch source is masked");
-      } else {
-        loss = Loss::template forward_backward<T>(pred, yb, &grad);
-      }
-      net_->backward(xb, pred, grad, nullptr, cache, ctx);
-      // clip_grad_norm folded into the update (optim/scaled_step.hpp)
-      const T coef = cfg_.clip > 0 ? clip_coefficient(T(cfg_.clip), grad_norm(net_->params())) : T(1);
-      step_scaled(opt_, net_->params(), sched.factor(step), coef);
+      const double loss = this->step(xb, yb, src.masked() ? &mask : nullptr, sched.factor(step), drop_rng);
       avg = step == 0 ? loss : 0.98 * avg + 0.02 * loss;
       log.log(step + 1, {loss});
     }
@@ -106,9 +134,66 @@ class SupervisedTrainer {
   }
 
  private:
+  int data_parallel_workers(Index columns) const {
+#if defined(_OPENMP) && !defined(CLAM_PHASE_TIMING) && !defined(EIGEN_USE_BLAS)
+    constexpr Index kMinColumns = 8;  // per thread
+    const int want = cfg_.threads > 0 ? cfg_.threads : parallel::workers_for(std::size_t(1) << 20);
+    return static_cast<int>(std::max<Index>(1, std::min<Index>(want, columns / kMinColumns)));
+#else
+    (void)columns;
+    return 1;
+#endif
+  }
+  struct Part {
+    Rng rng{0};
+    typename Net::Cache cache;
+    Mat<T> x, y, pred, grad;
+    double loss = 0;
+    std::exception_ptr error;
+  };
+  // Forward and backward of the batch split by columns over `workers` threads; the network's
+  // gradients end up as the sum of the parts'. Returns the column-weighted mean loss.
+  double data_parallel_pass(int workers, const Mat<T>& xb, const Mat<T>& yb, Rng& drop_rng) {
+    const auto W = static_cast<std::size_t>(workers);
+    while (replicas_.size() + 1 < W) replicas_.push_back(*net_);
+    parts_.resize(W);
+    for (std::size_t w = 0; w < W; ++w) parts_[w].rng = Rng(drop_rng());
+    for (std::size_t w = 1; w < W; ++w) replicas_[w - 1].share_values_of(*net_);  // rebound every step
+    const Index B = xb.cols();
+    auto first = [&](std::size_t w) { return B * static_cast<Index>(w) / workers; };
+    parallel::for_tasks(W, workers, [&](std::size_t w, int) {
+      Part& p = parts_[w];
+      try {
+        const SingleThreadedProducts one_thread;
+        Network<Net>& m = w == 0 ? *net_ : replicas_[w - 1];
+        if (w > 0) m.zero_grad();
+        const Index b0 = first(w), n = first(w + 1) - b0;
+        p.x = xb.middleCols(b0, n);
+        p.y = yb.middleCols(b0, n);
+        const Context ctx = Context::train(p.rng);
+        m.forward(p.x, p.pred, p.cache, ctx);
+        p.loss = Loss::template forward_backward<T>(p.pred, p.y, &p.grad, T(n) / T(B));
+        m.backward(p.x, p.pred, p.grad, nullptr, p.cache, ctx);
+      } catch (...) {
+        p.error = std::current_exception();
+      }
+    });
+    for (auto& p : parts_)
+      if (p.error) std::rethrow_exception(std::exchange(p.error, nullptr));
+    double loss = 0;
+    for (std::size_t w = 0; w < W; ++w) loss += double(first(w + 1) - first(w)) / double(B) * parts_[w].loss;
+    for (std::size_t w = 1; w < W; ++w) net_->params().add_grads_from(replicas_[w - 1].params());
+    return loss;
+  }
+
   Network<Net>* net_;
   Config cfg_;
   Optimizer opt_;
+  Mat<T> pred_, grad_;
+  typename Net::Cache cache_;
+  std::vector<Network<Net>> replicas_;  // data-parallel updates: gradient replicas for threads 1 .. workers - 1
+  std::vector<Part> parts_;
+  int last_threads_ = 1;
 };
 
 // Batched evaluation-mode prediction over all columns of X.
