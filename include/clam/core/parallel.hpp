@@ -8,9 +8,10 @@
 //  - work is cut into fixed chunks independent of the thread count, and reductions combine the
 //    per-chunk results in chunk order, so results are deterministic and, for element-wise work,
 //    bitwise those of the serial loop.
-// The callable must not throw (an exception cannot leave an OpenMP region).
+// for_chunks' callable must not throw (an exception cannot leave an OpenMP region); for_tasks rethrows.
 #include <algorithm>
 #include <cstddef>
+#include <exception>
 
 #ifdef _OPENMP
 #include <omp.h>
@@ -69,17 +70,28 @@ inline int workers_for(std::size_t tasks) {
 }
 
 // Calls f(task, worker) for every task in [0, tasks) on `workers` threads (static schedule;
-// worker in [0, workers) indexes the caller's per-thread scratch). The callable must not throw.
+// worker in [0, workers) indexes the caller's per-thread scratch). f may throw: an exception
+// cannot leave an OpenMP region, so on threads the first one caught is rethrown here once every
+// task has run (the other tasks' results are then not to be used).
 template <class F>
 void for_tasks(std::size_t tasks, int workers, F&& f) {
 #ifdef _OPENMP
   if (workers > 1) {
+    std::exception_ptr error;
 #pragma omp parallel num_threads(workers)
     {
       const int w = omp_get_thread_num();
 #pragma omp for schedule(static)
-      for (long t = 0; t < static_cast<long>(tasks); ++t) f(static_cast<std::size_t>(t), w);
+      for (long t = 0; t < static_cast<long>(tasks); ++t) {
+        try {
+          f(static_cast<std::size_t>(t), w);
+        } catch (...) {
+#pragma omp critical(clam_for_tasks_error)
+          if (!error) error = std::current_exception();
+        }
+      }
     }
+    if (error) std::rethrow_exception(error);
     return;
   }
 #else

@@ -22,9 +22,7 @@
 // never called from a parallel region), phase-timing builds, and batches too small to split.
 #include <algorithm>
 #include <cstdint>
-#include <exception>
 #include <string>
-#include <utility>
 #include <vector>
 
 #include "../core/error.hpp"
@@ -111,7 +109,6 @@ class Stage1Trainer {
   // the unclipped gradients of the last step that computed them.
   void train_step() {
     ++step_;
-    const Context ctx = Context::train(rng_);
     const bool decoder_step = step_ % cfg_.decoder_every == 0;
     const bool decoder_update = decoder_step && cfg_.joint;
     lam_->idm().zero_grad();
@@ -131,6 +128,7 @@ class Stage1Trainer {
       }
       data_parallel_passes(workers, decoder_update, recon, aux, action);
     } else {
+      const Context ctx = Context::train(rng_);
       recon = lam_->template reconstruction_pass<Loss>(window_, cache_, ctx, T(1), &aux);
       lam_->quantizer().net().update(cache_.z_e, cache_.quant);
       if (decoder_update) {
@@ -268,7 +266,6 @@ class Stage1Trainer {
     typename Lam::Cache cache;
     Mat<T> window, lab_window, lab_actions;
     T recon = 0, aux = 0, action = 0;
-    std::exception_ptr error;
   };
   // The reconstruction pass (and, on a decoder step, the joint action pass) over window_ (and
   // lab_window_) split by columns over `workers` threads; the model's gradients end up as the
@@ -284,32 +281,26 @@ class Stage1Trainer {
       auto first = [&](Index n, std::size_t w) { return n * static_cast<Index>(w) / workers; };
       parallel::for_tasks(W, workers, [&](std::size_t w, int) {
         Part& p = parts_[w];
-        try {
-          const SingleThreadedProducts one_thread;  // this part's products on this thread
-          Lam& m = w == 0 ? *lam_ : replicas_[w - 1];
-          if (w > 0) {
-            m.idm().zero_grad();
-            m.fdm().zero_grad();
-            m.quantizer().zero_grad();
-            if (decoder_update) m.decoder().zero_grad();
-          }
-          const Context ctx = Context::train(p.rng);
-          const Index b0 = first(B, w), n = first(B, w + 1) - b0;
-          p.window = window_.middleCols(b0, n);
-          p.recon = m.template reconstruction_pass<Loss>(p.window, p.cache, ctx, T(n) / T(B), &p.aux);
-          p.action = 0;
-          if (decoder_update) {
-            const Index l0 = first(BL, w), nl = first(BL, w + 1) - l0;
-            p.lab_window = lab_window_.middleCols(l0, nl);
-            p.lab_actions = lab_actions_.middleCols(l0, nl);
-            p.action = m.template action_pass<Loss>(p.lab_window, p.lab_actions, p.cache, ctx, T(cfg_.beta) * T(nl) / T(BL), true);
-          }
-        } catch (...) {
-          p.error = std::current_exception();
+        const SingleThreadedProducts one_thread;  // this part's products on this thread
+        Lam& m = w == 0 ? *lam_ : replicas_[w - 1];
+        if (w > 0) {
+          m.idm().zero_grad();
+          m.fdm().zero_grad();
+          m.quantizer().zero_grad();
+          if (decoder_update) m.decoder().zero_grad();
+        }
+        const Context ctx = Context::train(p.rng);
+        const Index b0 = first(B, w), n = first(B, w + 1) - b0;
+        p.window = window_.middleCols(b0, n);
+        p.recon = m.template reconstruction_pass<Loss>(p.window, p.cache, ctx, T(n) / T(B), &p.aux);
+        p.action = 0;
+        if (decoder_update) {
+          const Index l0 = first(BL, w), nl = first(BL, w + 1) - l0;
+          p.lab_window = lab_window_.middleCols(l0, nl);
+          p.lab_actions = lab_actions_.middleCols(l0, nl);
+          p.action = m.template action_pass<Loss>(p.lab_window, p.lab_actions, p.cache, ctx, T(cfg_.beta) * T(nl) / T(BL), true);
         }
       });
-      for (auto& p : parts_)
-        if (p.error) std::rethrow_exception(std::exchange(p.error, nullptr));
       recon = aux = action = 0;
       for (std::size_t w = 0; w < W; ++w) {
         const T share = T(first(B, w + 1) - first(B, w)) / T(B);

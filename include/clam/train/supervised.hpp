@@ -11,10 +11,8 @@
 // stay on one thread.
 #include <algorithm>
 #include <cstdint>
-#include <exception>
 #include <numeric>
 #include <string>
-#include <utility>
 #include <vector>
 
 #include "../core/error.hpp"
@@ -149,7 +147,6 @@ class SupervisedTrainer {
     typename Net::Cache cache;
     Mat<T> x, y, pred, grad;
     double loss = 0;
-    std::exception_ptr error;
   };
   // Forward and backward of the batch split by columns over `workers` threads; the network's
   // gradients end up as the sum of the parts'. Returns the column-weighted mean loss.
@@ -163,23 +160,17 @@ class SupervisedTrainer {
     auto first = [&](std::size_t w) { return B * static_cast<Index>(w) / workers; };
     parallel::for_tasks(W, workers, [&](std::size_t w, int) {
       Part& p = parts_[w];
-      try {
-        const SingleThreadedProducts one_thread;
-        Network<Net>& m = w == 0 ? *net_ : replicas_[w - 1];
-        if (w > 0) m.zero_grad();
-        const Index b0 = first(w), n = first(w + 1) - b0;
-        p.x = xb.middleCols(b0, n);
-        p.y = yb.middleCols(b0, n);
-        const Context ctx = Context::train(p.rng);
-        m.forward(p.x, p.pred, p.cache, ctx);
-        p.loss = Loss::template forward_backward<T>(p.pred, p.y, &p.grad, T(n) / T(B));
-        m.backward(p.x, p.pred, p.grad, nullptr, p.cache, ctx);
-      } catch (...) {
-        p.error = std::current_exception();
-      }
+      const SingleThreadedProducts one_thread;  // this part's products on this thread
+      Network<Net>& m = w == 0 ? *net_ : replicas_[w - 1];
+      if (w > 0) m.zero_grad();
+      const Index b0 = first(w), n = first(w + 1) - b0;
+      p.x = xb.middleCols(b0, n);
+      p.y = yb.middleCols(b0, n);
+      const Context ctx = Context::train(p.rng);
+      m.forward(p.x, p.pred, p.cache, ctx);
+      p.loss = Loss::template forward_backward<T>(p.pred, p.y, &p.grad, T(n) / T(B));
+      m.backward(p.x, p.pred, p.grad, nullptr, p.cache, ctx);
     });
-    for (auto& p : parts_)
-      if (p.error) std::rethrow_exception(std::exchange(p.error, nullptr));
     double loss = 0;
     for (std::size_t w = 0; w < W; ++w) loss += double(first(w + 1) - first(w)) / double(B) * parts_[w].loss;
     for (std::size_t w = 1; w < W; ++w) net_->params().add_grads_from(replicas_[w - 1].params());
