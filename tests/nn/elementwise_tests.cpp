@@ -1,7 +1,7 @@
 // The fast forms of the element-wise and per-column layers against their plain formulas:
 // dropout masks (same values and random stream as one uniform() per element), ReLU / LeakyReLU
 // gradients (bitwise dy * derivative), GELU computed in chunks (in place or not, the same
-// values), and LayerNorm against the textbook two-pass formula.
+// values), and LayerNorm against the textbook two-pass formula (its vectorised float sweeps too).
 #include <clam/clam.hpp>
 #include <doctest/doctest.h>
 
@@ -92,6 +92,52 @@ TEST_CASE("GELU (erf) in chunks: the same values in place and out of place, with
   }
   CHECK(err_y < 1e-6);
   CHECK(err_dx < 1e-6);
+}
+
+// LayerNorm in float: the packet sweeps (body and scalar tail, with and without gamma / beta)
+// against the two-pass formula in double on the same inputs.
+TEST_CASE("LayerNorm's float sweeps match the two-pass formula in double") {
+  for (const Index d : {Index(3), Index(37), Index(263)})
+    for (const bool affine : {true, false}) {
+      CAPTURE(d);
+      CAPTURE(affine);
+      const Index n = 5;
+      Network<LayerNorm<float>> net(LayerNorm<float>::Config{d, 1e-5, affine}, 1);
+      Rng r(9);
+      if (affine) fill_uniform(net.params().value_vector(), r, 0.5, 1.5);
+      Mat<float> x(d, n), gy(d, n), y, dx;
+      fill_normal(x, r, 3.0, 2.0);
+      fill_normal(gy, r, 0.0, 1.0);
+      LayerNorm<float>::Cache c;
+      const Context ctx = Context::eval();
+      net.forward(x, y, c, ctx);
+      net.zero_grad();
+      net.backward(x, y, gy, &dx, c, ctx);
+      Eigen::ArrayXd gamma = Eigen::ArrayXd::Ones(d), dgamma = Eigen::ArrayXd::Zero(d), dbeta = Eigen::ArrayXd::Zero(d);
+      Eigen::ArrayXd beta = Eigen::ArrayXd::Zero(d);
+      if (affine) {
+        gamma = net.net().weight().value().col(0).cast<double>().array();
+        beta = net.net().bias().value().col(0).cast<double>().array();
+      }
+      double err_y = 0, err_dx = 0, scale_dx = 0;
+      for (Index j = 0; j < n; ++j) {
+        const Eigen::ArrayXd xj = x.col(j).cast<double>().array(), gj = gy.col(j).cast<double>().array();
+        const double mean = xj.mean(), rstd = 1 / std::sqrt((xj - mean).square().mean() + 1e-5);
+        const Eigen::ArrayXd xhat = (xj - mean) * rstd, g = gj * gamma;
+        const Eigen::ArrayXd dxref = rstd * (g - g.mean() - xhat * (g * xhat).mean());
+        err_y = std::max(err_y, (y.col(j).cast<double>().array() - (xhat * gamma + beta)).abs().maxCoeff());
+        err_dx = std::max(err_dx, (dx.col(j).cast<double>().array() - dxref).abs().maxCoeff());
+        scale_dx = std::max(scale_dx, dxref.abs().maxCoeff());
+        dgamma += gj * xhat;
+        dbeta += gj;
+      }
+      CHECK(err_y < 1e-5);
+      CHECK(err_dx < 1e-5 * scale_dx);
+      if (affine) {
+        CHECK((net.net().weight().grad().col(0).cast<double>().array() - dgamma).abs().maxCoeff() < 1e-5 * (1 + dgamma.abs().maxCoeff()));
+        CHECK((net.net().bias().grad().col(0).cast<double>().array() - dbeta).abs().maxCoeff() < 1e-5 * (1 + dbeta.abs().maxCoeff()));
+      }
+    }
 }
 
 TEST_CASE("LayerNorm matches the two-pass formula; backward checks its input against the forward") {
