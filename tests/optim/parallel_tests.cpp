@@ -171,14 +171,15 @@ double rel_diff(const std::vector<float>& a, const std::vector<float>& b) {
 TEST_CASE("a data-parallel stage-1 step gives the one-thread losses and gradients to float rounding") {
   using Lam = MlpLatentActionModel<float>;
   const Stage1Setup st;
-  // Step 1: reconstruction only; step 2 (K = 2): with the joint decoder pass. The gradient buffers
-  // hold the unclipped gradients of the last step.
+  // Steps 1, 3: reconstruction only; steps 2, 4 (K = 2): with the joint decoder pass. The gradient
+  // buffers hold the unclipped gradients of the last step. From step 2 on the replicas start from
+  // the gradients zeroed as they were summed (steps 3-4: after a decoder step too).
   for (int threads : {2, 3}) {
     Lam many(mlp_clam_config<float>(st.sizes()), 3);
     Stage1Trainer<Lam> tm(many, st.unl, st.lab, st.config<Lam>(threads));
     Lam ref(mlp_clam_config<float>(st.sizes()), 3);
     Stage1Trainer<Lam> tr(ref, st.unl, st.lab, st.config<Lam>(1));
-    for (int step = 1; step <= 2; ++step) {
+    for (int step = 1; step <= 4; ++step) {
       INFO("threads " << threads << ", step " << step);
       tr.train_step();
       tm.train_step();
@@ -190,7 +191,7 @@ TEST_CASE("a data-parallel stage-1 step gives the one-thread losses and gradient
 #endif
       CHECK(rel_diff(all_grads(many), all_grads(ref)) < 1e-5);
       CHECK(std::abs(tm.stats().recon - tr.stats().recon) <= 1e-5 * std::abs(tr.stats().recon));
-      if (step == 2) CHECK(std::abs(tm.stats().action - tr.stats().action) <= 1e-5 * std::abs(tr.stats().action));
+      if (step % 2 == 0) CHECK(std::abs(tm.stats().action - tr.stats().action) <= 1e-5 * std::abs(tr.stats().action));
     }
     // The update made from those gradients: the same parameters to rounding.
     const auto& pm = many.idm().params();
@@ -256,6 +257,12 @@ TEST_CASE("a data-parallel supervised update gives the one-thread loss and gradi
     const std::vector<float> ga(a.params().grads(), a.params().grads() + a.params().buffer_size()),
         gb(b.params().grads(), b.params().grads() + b.params().buffer_size());
     CHECK(rel_diff(gb, ga) < 1e-5);
+    // A second update: the replicas start from the gradients zeroed as they were summed.
+    const double la2 = ta.step(x, y, nullptr, 1.0, ra), lb2 = tb.step(x, y, nullptr, 1.0, rb);
+    CHECK(std::abs(la2 - lb2) <= 1e-5 * std::abs(la2));
+    const std::vector<float> ga2(a.params().grads(), a.params().grads() + a.params().buffer_size()),
+        gb2(b.params().grads(), b.params().grads() + b.params().buffer_size());
+    CHECK(rel_diff(gb2, ga2) < 1e-5);
     // A masked batch (the mask normalises over the whole batch) stays on one thread.
     const Mat<float> mask = Mat<float>::Ones(7, 45);
     tb.step(x, y, &mask, 1.0, rb);

@@ -70,7 +70,7 @@ class Network {
   // Makes this network a gradient replica of `master` (same configuration): its parameters read
   // master's values (and buffers) in place and keep their own gradients. Data-parallel training
   // runs a replica's forward and backward on part of a batch on another thread, then adds its
-  // gradients to master's (ParameterSet::add_grads_from); nothing is copied per step. The binding
+  // gradients to master's (ParameterSet::move_grads_from); nothing is copied per step. The binding
   // holds until master's buffers are replaced (Network assignment, a checkpoint load): bind again
   // before each use.
   void share_values_of(Network& master) {

@@ -177,6 +177,19 @@ class ParameterSet {
       for (std::size_t i = b; i < e; ++i) g[i] += h[i];
     });
   }
+  // The same, and o's grads zeroed in that sweep: a replica left ready for its next step without
+  // a second pass over its buffer.
+  void move_grads_from(ParameterSet& o) {
+    if (o.grads_.size() != grads_.size()) throw ShapeError("ParameterSet::move_grads_from: layouts differ");
+    T* g = grads_.data();
+    T* h = o.grads_.data();
+    parallel::for_chunks(grads_.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) {
+        g[i] += h[i];
+        h[i] = T(0);
+      }
+    });
+  }
   void copy_values_from(const ParameterSet& o) {
     if (o.values_.size() != values_.size()) throw ShapeError("ParameterSet::copy_values_from: layouts differ");
     std::copy(o.values_.begin(), o.values_.end(), values_.begin());  // in place: the views stay valid

@@ -111,16 +111,13 @@ class Stage1Trainer {
     ++step_;
     const bool decoder_step = step_ % cfg_.decoder_every == 0;
     const bool decoder_update = decoder_step && cfg_.joint;
-    lam_->idm().zero_grad();
-    lam_->fdm().zero_grad();
-    lam_->quantizer().zero_grad();
-    if (decoder_update) lam_->decoder().zero_grad();
+    last_threads_ = data_parallel_workers();
+    if (last_threads_ == 1) zero_grads(*lam_, decoder_update);  // data-parallel: each part zeroes its own, on its thread
     {
       CLAM_PHASE("gather batch");
       unl_.next_batch(cfg_.batch_size, window_);
     }
     T aux = 0, recon = 0, action = 0;
-    last_threads_ = data_parallel_workers();
     if (const int workers = last_threads_; workers > 1) {
       {
         CLAM_PHASE("gather batch");
@@ -260,6 +257,13 @@ class Stage1Trainer {
     return 1;
   }
 
+  // The gradients this step accumulates into (the decoder's only on the steps that update it).
+  static void zero_grads(Lam& m, bool decoder_update) {
+    m.idm().zero_grad();
+    m.fdm().zero_grad();
+    m.quantizer().zero_grad();
+    if (decoder_update) m.decoder().zero_grad();
+  }
   // One thread's share of a data-parallel step.
   struct Part {
     Rng rng{0};
@@ -273,7 +277,12 @@ class Stage1Trainer {
   void data_parallel_passes(int workers, bool decoder_update, T& recon, T& aux, T& action) {
     if constexpr (requires(Lam& l) { l.share_values_of(l); }) {
       const auto W = static_cast<std::size_t>(workers);
+      const std::size_t had = replicas_.size();
       while (replicas_.size() + 1 < W) replicas_.push_back(*lam_);
+      // Replicas' gradients are zeroed as they are summed (move_grads_from); new replicas copied
+      // the model's, and a pass that threw left them partial: then every one is zeroed in its task.
+      const bool replicas_zero = replicas_zero_ && replicas_.size() == had;
+      replicas_zero_ = false;
       parts_.resize(W);
       for (std::size_t w = 0; w < W; ++w) parts_[w].rng = Rng(rng_());  // each part its own dropout stream
       for (std::size_t w = 1; w < W; ++w) replicas_[w - 1].share_values_of(*lam_);  // rebound every step: loads replace buffers
@@ -283,12 +292,10 @@ class Stage1Trainer {
         Part& p = parts_[w];
         const SingleThreadedProducts one_thread;  // this part's products on this thread
         Lam& m = w == 0 ? *lam_ : replicas_[w - 1];
-        if (w > 0) {
-          m.idm().zero_grad();
-          m.fdm().zero_grad();
-          m.quantizer().zero_grad();
-          if (decoder_update) m.decoder().zero_grad();
-        }
+        if (w == 0)
+          zero_grads(m, decoder_update);  // the model's own, on thread 0
+        else if (!replicas_zero)
+          zero_grads(m, true);
         const Context ctx = Context::train(p.rng);
         const Index b0 = first(B, w), n = first(B, w + 1) - b0;
         p.window = window_.middleCols(b0, n);
@@ -310,11 +317,12 @@ class Stage1Trainer {
       }
       for (std::size_t w = 1; w < W; ++w) {
         Lam& r = replicas_[w - 1];
-        lam_->idm().params().add_grads_from(r.idm().params());
-        lam_->fdm().params().add_grads_from(r.fdm().params());
-        lam_->quantizer().params().add_grads_from(r.quantizer().params());
-        if (decoder_update) lam_->decoder().params().add_grads_from(r.decoder().params());
+        lam_->idm().params().move_grads_from(r.idm().params());
+        lam_->fdm().params().move_grads_from(r.fdm().params());
+        lam_->quantizer().params().move_grads_from(r.quantizer().params());
+        if (decoder_update) lam_->decoder().params().move_grads_from(r.decoder().params());  // else untouched: still zero
       }
+      replicas_zero_ = true;
     } else {
       (void)workers;
       (void)decoder_update;
@@ -340,6 +348,7 @@ class Stage1Trainer {
   typename Lam::Cache cache_;
   Mat<T> window_, lab_window_, lab_actions_;
   std::vector<Lam> replicas_;  // data-parallel steps: gradient replicas for threads 1 .. workers - 1
+  bool replicas_zero_ = false;  // every replica's gradients are zero (the last data-parallel step completed)
   std::vector<Part> parts_;
   int last_threads_ = 1;
 };

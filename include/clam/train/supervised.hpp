@@ -67,12 +67,12 @@ class SupervisedTrainer {
   // factor `lr_factor` and `drop_rng` for dropout: what fit() does per step, for callers that
   // batch their own data. Returns the batch's loss.
   double step(const Mat<T>& xb, const Mat<T>& yb, const Mat<T>* mask, double lr_factor, Rng& drop_rng) {
-    net_->zero_grad();
     double loss = 0;
     last_threads_ = mask ? 1 : data_parallel_workers(xb.cols());
     if (last_threads_ > 1) {
       loss = data_parallel_pass(last_threads_, xb, yb, drop_rng);
     } else {
+      net_->zero_grad();
       const Context ctx = Context::train(drop_rng);
       net_->forward(xb, pred_, cache_, ctx);
       if (mask) {
@@ -152,7 +152,12 @@ class SupervisedTrainer {
   // gradients end up as the sum of the parts'. Returns the column-weighted mean loss.
   double data_parallel_pass(int workers, const Mat<T>& xb, const Mat<T>& yb, Rng& drop_rng) {
     const auto W = static_cast<std::size_t>(workers);
+    const std::size_t had = replicas_.size();
     while (replicas_.size() + 1 < W) replicas_.push_back(*net_);
+    // Replicas' gradients are zeroed as they are summed (move_grads_from); new replicas copied the
+    // network's, and a pass that threw left them partial: then each is zeroed in its task.
+    const bool replicas_zero = replicas_zero_ && replicas_.size() == had;
+    replicas_zero_ = false;
     parts_.resize(W);
     for (std::size_t w = 0; w < W; ++w) parts_[w].rng = Rng(drop_rng());
     for (std::size_t w = 1; w < W; ++w) replicas_[w - 1].share_values_of(*net_);  // rebound every step
@@ -162,7 +167,7 @@ class SupervisedTrainer {
       Part& p = parts_[w];
       const SingleThreadedProducts one_thread;  // this part's products on this thread
       Network<Net>& m = w == 0 ? *net_ : replicas_[w - 1];
-      if (w > 0) m.zero_grad();
+      if (w == 0 || !replicas_zero) m.zero_grad();  // the network's own on thread 0
       const Index b0 = first(w), n = first(w + 1) - b0;
       p.x = xb.middleCols(b0, n);
       p.y = yb.middleCols(b0, n);
@@ -173,7 +178,8 @@ class SupervisedTrainer {
     });
     double loss = 0;
     for (std::size_t w = 0; w < W; ++w) loss += double(first(w + 1) - first(w)) / double(B) * parts_[w].loss;
-    for (std::size_t w = 1; w < W; ++w) net_->params().add_grads_from(replicas_[w - 1].params());
+    for (std::size_t w = 1; w < W; ++w) net_->params().move_grads_from(replicas_[w - 1].params());
+    replicas_zero_ = true;
     return loss;
   }
 
@@ -183,6 +189,7 @@ class SupervisedTrainer {
   Mat<T> pred_, grad_;
   typename Net::Cache cache_;
   std::vector<Network<Net>> replicas_;  // data-parallel updates: gradient replicas for threads 1 .. workers - 1
+  bool replicas_zero_ = false;            // every replica's gradients are zero (the last data-parallel update completed)
   std::vector<Part> parts_;
   int last_threads_ = 1;
 };
