@@ -7,7 +7,8 @@
 // The sweeps over a column are written with Eigen's packet primitives (SSE2 / AVX2 / AVX-512,
 // whatever the build enables) so that the backward's two reductions (mean of dxhat and of
 // dxhat * xhat) ride along the sweep that normalises the column: two sweeps per column instead of
-// four (measured: backward 119 -> 86 us at d 256 x 2048 columns; the variance stays two-pass).
+// four (measured at d 256 x 2048 columns: backward 119 -> 94 us, forward 80 -> 68 us; the variance
+// stays two-pass).
 #include <cmath>
 
 #include "../core/error.hpp"
