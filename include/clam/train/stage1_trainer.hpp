@@ -27,6 +27,7 @@
 
 #include "../core/error.hpp"
 #include "../core/gemm.hpp"
+#include "../core/gradient_replicas.hpp"
 #include "../core/parallel.hpp"
 #include "../core/phase_timer.hpp"
 #include "../data/window_sampler.hpp"
@@ -277,21 +278,15 @@ class Stage1Trainer {
   void data_parallel_passes(int workers, bool decoder_update, T& recon, T& aux, T& action) {
     if constexpr (requires(Lam& l) { l.share_values_of(l); }) {
       const auto W = static_cast<std::size_t>(workers);
-      const std::size_t had = replicas_.size();
-      while (replicas_.size() + 1 < W) replicas_.push_back(*lam_);
-      // Replicas' gradients are zeroed as they are summed (move_grads_from); new replicas copied
-      // the model's, and a pass that threw left them partial: then every one is zeroed in its task.
-      const bool replicas_zero = replicas_zero_ && replicas_.size() == had;
-      replicas_zero_ = false;
+      const bool replicas_zero = replicas_.prepare(*lam_, W);
       parts_.resize(W);
       for (std::size_t w = 0; w < W; ++w) parts_[w].rng = Rng(rng_());  // each part its own dropout stream
-      for (std::size_t w = 1; w < W; ++w) replicas_[w - 1].share_values_of(*lam_);  // rebound every step: loads replace buffers
       const Index B = window_.cols(), BL = decoder_update ? lab_window_.cols() : 0;
       auto first = [&](Index n, std::size_t w) { return n * static_cast<Index>(w) / workers; };
       parallel::for_tasks(W, workers, [&](std::size_t w, int) {
         Part& p = parts_[w];
         const SingleThreadedProducts one_thread;  // this part's products on this thread
-        Lam& m = w == 0 ? *lam_ : replicas_[w - 1];
+        Lam& m = w == 0 ? *lam_ : replicas_[w];
         if (w == 0)
           zero_grads(m, decoder_update);  // the model's own, on thread 0
         else if (!replicas_zero)
@@ -316,13 +311,13 @@ class Stage1Trainer {
         if (decoder_update) action += T(first(BL, w + 1) - first(BL, w)) / T(BL) * parts_[w].action;
       }
       for (std::size_t w = 1; w < W; ++w) {
-        Lam& r = replicas_[w - 1];
+        Lam& r = replicas_[w];
         lam_->idm().params().move_grads_from(r.idm().params());
         lam_->fdm().params().move_grads_from(r.fdm().params());
         lam_->quantizer().params().move_grads_from(r.quantizer().params());
         if (decoder_update) lam_->decoder().params().move_grads_from(r.decoder().params());  // else untouched: still zero
       }
-      replicas_zero_ = true;
+      replicas_.summed();
     } else {
       (void)workers;
       (void)decoder_update;
@@ -347,8 +342,7 @@ class Stage1Trainer {
   Stage1Stats stats_;
   typename Lam::Cache cache_;
   Mat<T> window_, lab_window_, lab_actions_;
-  std::vector<Lam> replicas_;  // data-parallel steps: gradient replicas for threads 1 .. workers - 1
-  bool replicas_zero_ = false;  // every replica's gradients are zero (the last data-parallel step completed)
+  GradientReplicas<Lam> replicas_;  // data-parallel steps: the models of threads 1 .. workers - 1
   std::vector<Part> parts_;
   int last_threads_ = 1;
 };

@@ -17,6 +17,7 @@
 
 #include "../core/error.hpp"
 #include "../core/gemm.hpp"
+#include "../core/gradient_replicas.hpp"
 #include "../core/parallel.hpp"
 #include "../core/network.hpp"
 #include "../core/layer.hpp"
@@ -152,21 +153,15 @@ class SupervisedTrainer {
   // gradients end up as the sum of the parts'. Returns the column-weighted mean loss.
   double data_parallel_pass(int workers, const Mat<T>& xb, const Mat<T>& yb, Rng& drop_rng) {
     const auto W = static_cast<std::size_t>(workers);
-    const std::size_t had = replicas_.size();
-    while (replicas_.size() + 1 < W) replicas_.push_back(*net_);
-    // Replicas' gradients are zeroed as they are summed (move_grads_from); new replicas copied the
-    // network's, and a pass that threw left them partial: then each is zeroed in its task.
-    const bool replicas_zero = replicas_zero_ && replicas_.size() == had;
-    replicas_zero_ = false;
+    const bool replicas_zero = replicas_.prepare(*net_, W);
     parts_.resize(W);
     for (std::size_t w = 0; w < W; ++w) parts_[w].rng = Rng(drop_rng());
-    for (std::size_t w = 1; w < W; ++w) replicas_[w - 1].share_values_of(*net_);  // rebound every step
     const Index B = xb.cols();
     auto first = [&](std::size_t w) { return B * static_cast<Index>(w) / workers; };
     parallel::for_tasks(W, workers, [&](std::size_t w, int) {
       Part& p = parts_[w];
       const SingleThreadedProducts one_thread;  // this part's products on this thread
-      Network<Net>& m = w == 0 ? *net_ : replicas_[w - 1];
+      Network<Net>& m = w == 0 ? *net_ : replicas_[w];
       if (w == 0 || !replicas_zero) m.zero_grad();  // the network's own on thread 0
       const Index b0 = first(w), n = first(w + 1) - b0;
       p.x = xb.middleCols(b0, n);
@@ -178,8 +173,8 @@ class SupervisedTrainer {
     });
     double loss = 0;
     for (std::size_t w = 0; w < W; ++w) loss += double(first(w + 1) - first(w)) / double(B) * parts_[w].loss;
-    for (std::size_t w = 1; w < W; ++w) net_->params().move_grads_from(replicas_[w - 1].params());
-    replicas_zero_ = true;
+    for (std::size_t w = 1; w < W; ++w) net_->params().move_grads_from(replicas_[w].params());
+    replicas_.summed();
     return loss;
   }
 
@@ -188,8 +183,7 @@ class SupervisedTrainer {
   Optimizer opt_;
   Mat<T> pred_, grad_;
   typename Net::Cache cache_;
-  std::vector<Network<Net>> replicas_;  // data-parallel updates: gradient replicas for threads 1 .. workers - 1
-  bool replicas_zero_ = false;            // every replica's gradients are zero (the last data-parallel update completed)
+  GradientReplicas<Network<Net>> replicas_;  // data-parallel updates: the networks of threads 1 .. workers - 1
   std::vector<Part> parts_;
   int last_threads_ = 1;
 };
