@@ -12,14 +12,10 @@
 #include <Eigen/Core>
 #include <algorithm>
 
+#include "packet_code.hpp"
 #include "tensor.hpp"
 
-// Eigen's packet types (__m128 and friends) as template arguments: GCC warns that their
-// attributes are ignored, which is harmless here; Eigen silences the same warning in its headers.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wignored-attributes"
-#endif
+CLAM_PACKET_CODE_BEGIN
 
 namespace clam::detail {
 
@@ -88,6 +84,4 @@ inline bool few_columns_sizes(Index m, Index n, Index k) { return n >= 2 && n <=
 
 }  // namespace clam::detail
 
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic pop
-#endif
+CLAM_PACKET_CODE_END

@@ -16,7 +16,8 @@ namespace clam {
 
 namespace detail {
 // H*W*C of an image a stored encoder reads: 2^22 (a 1024 x 1024 x 4 frame). A first forward pass
-// allocates a few times this (the first im2col matrix is 9x), whatever the parameters are.
+// allocates a few times this (the first convolution's output, its padded input copy), whatever
+// the parameters are.
 inline constexpr Index kMaxFilePixels = Index(1) << 22;
 // dim x tokens of a fixed (non-parameter) table a stored layer builds at construction.
 inline constexpr Index kMaxFileTable = Index(1) << 24;

@@ -9,17 +9,18 @@
 //          column b*Ho*Wo + (y*Wo + x): a feature map flattens to a token sequence for free.
 //   weight (Cout, k*k*Cin), column (ky*k + kx)*Cin + c. PyTorch's weight is (Cout, Cin, k, k):
 //          ours(o, (ky*k + kx)*Cin + c) = torch[o][c][ky][kx] (from_torch_weight does the copy).
-// Computation: im2col + one matrix product per chunk of images. For each output pixel and kernel
-// row the k*Cin input values are contiguous in NHWC, so im2col copies runs (zeros where the
-// kernel hangs over the border). Chunks of about kChunkColumns output pixels keep the column
-// matrix cache-sized; backward rebuilds a chunk's columns instead of keeping all of them. A 1x1
-// convolution with stride 1 and no padding is a plain product on the input (no copy).
-// With OpenMP the chunks are spread over the threads, each chunk's products on its own thread
-// (Eigen's split of one product with 16-32 output rows leaves one thread all the rows and both
-// waiting on each other); the weight and bias gradients are summed per chunk and the partials
-// added in chunk order, so results do not depend on the thread count. Inside a
-// SingleThreadedProducts scope (RuntimePolicy::act) everything stays on the calling thread, and in
-// EIGEN_USE_BLAS builds the chunks run in turn (the BLAS threads each product).
+// Computation: direct convolution kernels (conv2d_direct.hpp) on each chunk of images copied with
+// its zero padding: the forward and the weight gradient at every stride, the input gradient at
+// stride 1 as the convolution of the padded output gradient with the flipped weight. At stride > 1
+// the input gradient is W^T dy as one matrix product per chunk, scattered back (col2im). A 1x1
+// convolution with stride 1 and no padding is a plain product on the input (no copy). Chunks of
+// about kChunkColumns output pixels keep a chunk's images and gradients in L2.
+// With OpenMP the chunks are spread over the threads (Eigen's split of one product with 16-32
+// output rows leaves one thread all the rows and both waiting on each other); the weight and bias
+// gradients are summed per chunk and the partials added in chunk order, so results do not depend
+// on the thread count. Inside a SingleThreadedProducts scope (RuntimePolicy::act) everything stays
+// on the calling thread, and in EIGEN_USE_BLAS builds the chunks run in turn (the BLAS threads
+// its products and is never called from a parallel region).
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -29,6 +30,7 @@
 #include "../core/gemm.hpp"
 #include "../core/layer.hpp"
 #include "../core/parallel.hpp"
+#include "conv2d_direct.hpp"
 
 namespace clam {
 
@@ -42,8 +44,12 @@ class Conv2d {
     bool bias = true;
   };
   struct Cache {
-    // Per worker thread: one chunk of im2col columns (k*k*Cin, chunk pixels) and its gradient.
-    std::vector<Mat<T>> cols, dcols;
+    // Per worker thread: the chunk's input images with their zero padding, and (input gradient at
+    // stride 1) its output gradient padded for the transposed convolution; at stride > 1 the
+    // chunk's W^T dy columns (k*k*Cin, chunk pixels) instead.
+    std::vector<Mat<T>> pad, dpad, dcols;
+    Mat<T> w, b;  // weight and bias with the output channels padded to whole packets (zeros)
+    Mat<T> wflip;  // input gradient at stride 1: w_flip(c, (ky*k + kx)*Cout + o) = w(o, ((k-1-ky)*k + k-1-kx)*Cin + c)
     Mat<T> dw, db;  // backward: the weight (Cout, K) and bias (Cout, 1) gradient of each chunk, side by side
   };
   static constexpr Index kChunkColumns = 4096;
@@ -80,11 +86,11 @@ class Conv2d {
       apply(ConstMatMap<T>(x.data(), cfg_.in_channels, B * npix), ym);
       return;
     }
+    pack_weight(c);
+    const detail::ConvGeometry g = input_geometry();
     for_each_chunk(B, c, [&](Index, Index b0, Index nb, int w) {
-      Mat<T>& cols = c.cols[static_cast<std::size_t>(w)];
-      im2col(x, b0, nb, cols);
-      MatMap<T> ym(y.data() + b0 * npix * cout, cout, nb * npix);
-      apply(cols, ym);
+      const T* padded = pad_input(x, b0, nb, B, c.pad[static_cast<std::size_t>(w)]);
+      detail::conv_direct(padded, nb, g, c.w.data(), c.w.rows(), cout, cfg_.bias ? c.b.data() : nullptr, y.data() + b0 * npix * cout);
     });
   }
 
@@ -101,20 +107,31 @@ class Conv2d {
       if (dx) MatMap<T>(dx->data(), cfg_.in_channels, B * npix).noalias() = weight_.value().transpose() * g;
       return;
     }
-    const Index K = patch_rows(), nchunks = chunks(B);
+    const Index K = patch_rows(), nchunks = chunks(B), cin = cfg_.in_channels;
     ensure_shape(c.dw, cout, K * nchunks);
     ensure_shape(c.db, cout, nchunks);
+    const bool transposed_conv = dx && cfg_.stride == 1;
+    if (transposed_conv) pack_flipped_weight(c);
+    const detail::ConvGeometry g = input_geometry(), gt = gradient_geometry();
     for_each_chunk(B, c, [&](Index chunk, Index b0, Index nb, int w) {
-      const ConstMatMap<T> g(dy.data() + b0 * npix * cout, cout, nb * npix);
-      Mat<T>& cols = c.cols[static_cast<std::size_t>(w)];
-      im2col(x, b0, nb, cols);
-      product_into(c.dw.middleCols(chunk * K, K), g, cols.transpose());
-      if (cfg_.bias) c.db.col(chunk) = g.rowwise().sum();
+      const auto wi = static_cast<std::size_t>(w);
+      const T* gc = dy.data() + b0 * npix * cout;
+      detail::conv_weight_grad(pad_input(x, b0, nb, B, c.pad[wi]), nb, g, gc, cout, c.dw.data() + chunk * K * cout);
+      if (cfg_.bias) c.db.col(chunk) = ConstMatMap<T>(gc, cout, nb * npix).rowwise().sum();
       if (!dx) return;
-      Mat<T>& dcols = c.dcols[static_cast<std::size_t>(w)];
-      ensure_shape(dcols, K, nb * npix);
-      product_into(dcols, weight_.value().transpose(), g);
-      col2im(dcols, b0, nb, *dx);
+      if (transposed_conv) {
+        Mat<T>& dpad = c.dpad[wi];
+        ensure_shape(dpad, std::min(images_per_chunk(), B) * gt.image_size() + detail::kConvPadSlack<T>, 1);
+        detail::pad_images(gc, nb, out_height(), out_width(), cout, cfg_.kernel - 1 - cfg_.padding, dpad.data());
+        detail::conv_direct(dpad.data(), nb, gt, c.wflip.data(), c.wflip.rows(), cin, static_cast<const T*>(nullptr),
+                            dx->data() + b0 * in_features());
+        return;
+      }
+      Mat<T>& dcols = c.dcols[wi];
+      ensure_shape(dcols, K, std::min(images_per_chunk(), B) * npix);
+      auto chunk_cols = dcols.leftCols(nb * npix);
+      product_into(chunk_cols, weight_.value().transpose(), ConstMatMap<T>(gc, cout, nb * npix));
+      col2im(dcols.data(), b0, nb, *dx);
     });
     for (Index chunk = 0; chunk < nchunks; ++chunk) {
       weight_.grad() += c.dw.middleCols(chunk * K, K);
@@ -158,7 +175,7 @@ class Conv2d {
   }
   bool pointwise() const { return cfg_.kernel == 1 && cfg_.stride == 1 && cfg_.padding == 0; }
 
-  // y = W cols + b, with y starting as the broadcast bias (saves a pass, as Linear does).
+  // The 1x1 case: y = W x + b, with y starting as the broadcast bias (saves a pass, as Linear does).
   template <class X, class Y>
   void apply(const X& cols, Y& y) const {
     if (cfg_.bias) {
@@ -171,6 +188,48 @@ class Conv2d {
 
   Index images_per_chunk() const { return std::max<Index>(1, kChunkColumns / (out_height() * out_width())); }
   Index chunks(Index B) const { return (B + images_per_chunk() - 1) / images_per_chunk(); }
+
+  // The forward's (and weight gradient's) convolution: the input images with their padding.
+  detail::ConvGeometry input_geometry() const {
+    const Index p = cfg_.padding;
+    return {cfg_.height + 2 * p, cfg_.width + 2 * p, cfg_.in_channels, out_height(), out_width(), cfg_.kernel, cfg_.stride};
+  }
+  // The input gradient's at stride 1: the output gradient padded by k - 1 - p, windows over the input.
+  detail::ConvGeometry gradient_geometry() const {
+    const Index q = cfg_.kernel - 1 - cfg_.padding;
+    return {out_height() + 2 * q, out_width() + 2 * q, cfg_.out_channels, cfg_.height, cfg_.width, cfg_.kernel, 1};
+  }
+  static Index whole_packets(Index n) {
+    constexpr Index S = detail::kConvLanes<T>;
+    return (n + S - 1) / S * S;
+  }
+  // Images b0 .. b0 + nb of x, zero-padded, into buf (sized for the largest chunk of a batch of B,
+  // so that the short last chunk does not reallocate it).
+  const T* pad_input(const Mat<T>& x, Index b0, Index nb, Index B, Mat<T>& buf) const {
+    ensure_shape(buf, std::min(images_per_chunk(), B) * input_geometry().image_size() + detail::kConvPadSlack<T>, 1);
+    detail::pad_images(x.data() + b0 * x.rows(), nb, cfg_.height, cfg_.width, cfg_.in_channels, cfg_.padding, buf.data());
+    return buf.data();
+  }
+  void pack_weight(Cache& c) const {
+    const Index cout = cfg_.out_channels, rows = whole_packets(cout);
+    ensure_shape(c.w, rows, patch_rows());
+    c.w.bottomRows(rows - cout).setZero();
+    c.w.topRows(cout) = weight_.value();
+    if (!cfg_.bias) return;
+    ensure_shape(c.b, rows, 1);
+    c.b.bottomRows(rows - cout).setZero();
+    c.b.topRows(cout) = bias_.value();
+  }
+  void pack_flipped_weight(Cache& c) const {
+    const Index k = cfg_.kernel, cin = cfg_.in_channels, cout = cfg_.out_channels;
+    ensure_shape(c.wflip, whole_packets(cin), k * k * cout);
+    c.wflip.setZero();
+    for (Index ky = 0; ky < k; ++ky)
+      for (Index kx = 0; kx < k; ++kx)
+        for (Index o = 0; o < cout; ++o)
+          c.wflip.col((ky * k + kx) * cout + o).head(cin) = weight_.value().row(o).segment(((k - 1 - ky) * k + k - 1 - kx) * cin, cin).transpose();
+  }
+
   // f(chunk, first image, images, worker) for every chunk of the batch, on the threads
   // parallel::workers_for gives (one inside a SingleThreadedProducts scope), each chunk's products
   // on its own thread; c's per-worker buffers are made here.
@@ -182,8 +241,8 @@ class Conv2d {
 #else
     const int workers = SingleThreadedProducts::active() ? 1 : parallel::workers_for(static_cast<std::size_t>(n));
 #endif
-    if (c.cols.size() < static_cast<std::size_t>(workers)) c.cols.resize(static_cast<std::size_t>(workers));
-    if (c.dcols.size() < static_cast<std::size_t>(workers)) c.dcols.resize(static_cast<std::size_t>(workers));
+    for (auto* bufs : {&c.pad, &c.dpad, &c.dcols})
+      if (bufs->size() < static_cast<std::size_t>(workers)) bufs->resize(static_cast<std::size_t>(workers));
     parallel::for_tasks(static_cast<std::size_t>(n), workers, [&](std::size_t t, int w) {
       const SingleThreadedProducts one_thread;  // this chunk's products on this thread, from its workspace
       const Index chunk = static_cast<Index>(t), b0 = chunk * per;
@@ -193,7 +252,7 @@ class Conv2d {
 
   // f(offset in image b's column, offset in the column matrix, run length) for every kernel row
   // that overlaps the image; g(offset in the column matrix, length) for the values that fall on
-  // padding (zero in im2col, ignored in col2im).
+  // padding (ignored by col2im).
   template <class F, class G>
   void for_each_run(Index nb, F&& f, G&& g) const {
     const Index k = cfg_.kernel, s = cfg_.stride, p = cfg_.padding, H = cfg_.height, W = cfg_.width, C = cfg_.in_channels;
@@ -216,22 +275,10 @@ class Conv2d {
           }
         }
   }
-  void im2col(const Mat<T>& x, Index b0, Index nb, Mat<T>& cols) const {
-    ensure_shape(cols, patch_rows(), nb * out_height() * out_width());
-    T* dst = cols.data();
-    const T* src = x.data() + b0 * x.rows();
-    const Index n = x.rows();
-    // Eigen maps rather than std::copy_n: the runs are short (k * Cin values), and an inlined vector
-    // copy beats a memmove call per run.
-    for_each_run(
-        nb, [&](Index b, Index pix, Index at, Index len) { Eigen::Map<Vec<T>>(dst + at, len) = Eigen::Map<const Vec<T>>(src + b * n + pix, len); },
-        [&](Index at, Index len) { Eigen::Map<Vec<T>>(dst + at, len).setZero(); });
-  }
-  void col2im(const Mat<T>& dcols, Index b0, Index nb, Mat<T>& dx) const {
+  void col2im(const T* src, Index b0, Index nb, Mat<T>& dx) const {
     const Index n = dx.rows();
     T* dst = dx.data() + b0 * n;
     std::fill_n(dst, nb * n, T(0));
-    const T* src = dcols.data();
     for_each_run(
         nb,
         [&](Index b, Index pix, Index at, Index len) {

@@ -13,14 +13,10 @@
 
 #include "../core/error.hpp"
 #include "../core/layer.hpp"
+#include "../core/packet_code.hpp"
 #include "../core/phase_timer.hpp"
 
-// Eigen's packet types as template arguments: GCC warns that their attributes are ignored, which
-// is harmless here; Eigen silences the same warning in its headers.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wignored-attributes"
-#endif
+CLAM_PACKET_CODE_BEGIN
 
 namespace clam::detail {
 
@@ -234,6 +230,4 @@ class LayerNorm {
 
 }  // namespace clam
 
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic pop
-#endif
+CLAM_PACKET_CODE_END
