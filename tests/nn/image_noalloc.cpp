@@ -57,8 +57,10 @@ void check_layer(const char* what, const typename L::Config& cfg, const Mat<F>& 
 TEST_CASE("product_into / product_add: bitwise Eigen's product, and no allocation for large products after warm-up") {
   // Shapes around Eigen's thresholds (coefficient-based below 20, GEMV for one column) and large
   // ones whose packed blocks exceed the 128 KB stack limit; operands as matrices, maps and blocks.
-  // (Products of 2-8 columns with a lhs of at least 64 x 64 take the few-columns kernel: next test.)
-  const Index shapes[][3] = {{3, 4, 5}, {7, 1, 30}, {1, 9, 40}, {17, 17, 32}, {512, 204, 128}, {128, 204, 512}, {2048, 9, 512}, {33, 70, 300}, {40, 5, 512}};
+  // (Products of 2-8 columns with a lhs of at least 64 x 64 take the few-columns kernel: next test.
+  // Products with a small lhs whose rows are whole packets take the register-tiled kernels
+  // (tests/nn/conv_kernels_tests.cpp): the rows here are not, or the columns too few.)
+  const Index shapes[][3] = {{3, 4, 5}, {7, 1, 30}, {1, 9, 40}, {17, 17, 32}, {513, 205, 128}, {129, 205, 511}, {2048, 9, 512}, {33, 70, 300}, {40, 5, 512}};
   for (const auto& s : shapes) {
     const Index m = s[0], n = s[1], k = s[2];
     const Mat<F> A = random_input(m + 3, k, 20), Bm = random_input(k, n, 21);
@@ -69,6 +71,7 @@ TEST_CASE("product_into / product_add: bitwise Eigen's product, and no allocatio
     acc_ref.noalias() += a * Bm;
     product_add(acc, a, Bm);
     INFO(m << "x" << n << "x" << k);
+    REQUIRE(!detail::direct_lhs_sizes<F>(m, n, k));
     CHECK(ours == ref);  // bitwise: the same kernel and blocking
     CHECK(acc == acc_ref);
     MatMap<F> view(ours.data(), m, n);
@@ -83,23 +86,35 @@ TEST_CASE("product_into / product_add: bitwise Eigen's product, and no allocatio
     product_add(acc, a, Bt.transpose());
     CHECK(acc == acc_ref);
   }
-  const Mat<F> W = random_input(512, 128, 23), X = random_input(128, 204, 24);
-  Mat<F> Y(512, 204), Yref(512, 204);
+  const Mat<F> W = random_input(513, 128, 23), X = random_input(128, 204, 24);
+  Mat<F> Y(513, 204), Yref(513, 204);
   product_into(Y, W, X);  // warm-up: sizes this thread's workspace
   const noalloc::Counts eigen_own = noalloc::guarded([&] { Yref.noalias() = W * X; });
   CHECK(eigen_own.eigen > 0);  // the control: Eigen's own product allocates its packing blocks here
-  report("product_into 512x128 * 128x204", noalloc::guarded([&] {
+  report("product_into 513x128 * 128x204", noalloc::guarded([&] {
            for (int i = 0; i < 3; ++i) product_into(Y, W, X);
          }));
   CHECK(Y == Yref);
-  const Mat<F> G = random_input(512, 204, 27);
-  Mat<F> dW(512, 128), dX(128, 204);
+  const Mat<F> G = random_input(513, 204, 27);
+  Mat<F> dW(513, 128), dX(128, 204);
   product_into(dW, G, X.transpose());
   product_into(dX, W.transpose(), G);
   report("product_into with transposed operands (dW, dx)", noalloc::guarded([&] {
            product_into(dW, G, X.transpose());
            product_into(dX, W.transpose(), G);
          }));
+  // The register-tiled kernels: W x, W^T g (its W^T copy in the workspace) and g x^T.
+  const Mat<F> Ws = random_input(64, 64, 28), Xs = random_input(64, 300, 29), Gs = random_input(64, 300, 30);
+  Mat<F> Ys(64, 300), dWs(64, 64), dXs(64, 300);
+  REQUIRE(detail::direct_lhs_sizes<F>(64, 300, 64));
+  auto small = [&] {
+    product_into(Ys, Ws, Xs);
+    product_add(Ys, Ws, Xs);
+    product_into(dXs, Ws.transpose(), Gs);
+    product_add(dWs, Gs, Xs.transpose());
+  };
+  small();
+  report("small-lhs products (W x, W^T g, g x^T)", noalloc::guarded(small));
 }
 
 TEST_CASE("products of 2-8 columns (the few-columns kernel): the double-precision product, row tails, blocks, no allocation") {

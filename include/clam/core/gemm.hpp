@@ -6,8 +6,8 @@
 // on the heap whenever a block exceeds EIGEN_STACK_ALLOCATION_LIMIT (128 KB), e.g. a 512 x 128
 // weight times 200 tokens, so inference with transformer- or CNN-sized layers would allocate on
 // every call. Here the blocks come from the workspace: after the first call of the largest size
-// in a thread, nothing is allocated. The results are bitwise those of `dst.noalias() = lhs * rhs`
-// on one thread: the same kernel with the same blocking sizes (computeProductBlockingSizes).
+// in a thread, nothing is allocated. The results of this workspace path are bitwise those of
+// `dst.noalias() = lhs * rhs` on one thread: the same kernel with the same blocking sizes.
 //
 // Handed to Eigen unchanged: small products (its coefficient-based path), matrix-vector products
 // (GEMV, which needs no blocks), other operand expressions, and products that Eigen may thread
@@ -18,6 +18,16 @@
 // a product of 2-8 columns with a lhs of at least 64 x 64 goes to the few-columns kernel
 // (few_column_product.hpp: the lhs streamed once instead of packed on every call; ACT's 5 queries
 // at run time; not bitwise Eigen's).
+// A product whose lhs is small next to the columns it multiplies (a layer's weight times many
+// tokens: lhs at most kDirectMaxLhsBytes, at least kDirectMinColumns columns, rows in whole
+// packets) goes to the register-tiled kernels of conv_kernels.hpp instead: the lhs is read in
+// place from L1 / L2 and the large operand is never packed (Eigen's kernel is load-bound on
+// 16-64-row tiles, and packing the tokens costs as much again; measured 1.4-1.5x faster than
+// Eigen's kernel and 1.0-1.1x OpenBLAS's on the ST-ViViT and transformer layer shapes). dx = W^T g
+// copies W^T into the workspace first; dW = g x^T takes the kernel that sums over the columns in
+// registers when its result is small and the columns many (kDirectMaxSumBytes, kDirectMinDepth).
+// These sum in k order, so they are not bitwise Eigen's GEMM. In EIGEN_USE_BLAS builds they run
+// only where OpenMP offers no other thread (direct_on_this_thread).
 // In EIGEN_USE_BLAS builds the workspace path is the BLAS (one sgemm/dgemm call through the same
 // entry point, threaded by the BLAS itself, which keeps its own buffers).
 // Relies on Eigen 3.4's internal GEMM interface (level3_blocking, general_matrix_matrix_product);
@@ -27,7 +37,9 @@
 #include <new>
 #include <type_traits>
 
+#include "conv_kernels.hpp"
 #include "few_column_product.hpp"
+#include "parallel.hpp"
 #include "tensor.hpp"
 
 #if EIGEN_VERSION_AT_LEAST(3, 4, 0) && !EIGEN_VERSION_AT_LEAST(3, 4, 90)
@@ -187,6 +199,78 @@ inline bool workspace_sizes(Index m, Index n, Index k) {
   return k + m + n >= EIGEN_GEMM_TO_COEFFBASED_THRESHOLD && m > 1 && n > 1 && k > 0 &&
          (Eigen::nbThreads() == 1 || SingleThreadedProducts::active() || double(m) * double(n) * double(k) < kMinThreadedProductWork);
 }
+// Whether a product of this size runs on the calling thread anyway (Eigen threads only large ones).
+inline bool one_thread_product(Index m, Index n, Index k) {
+  return Eigen::nbThreads() == 1 || SingleThreadedProducts::active() || double(m) * double(n) * double(k) < kMinThreadedProductWork;
+}
+
+// ---- small-lhs products by the register-tiled kernels (conv_kernels.hpp) ----
+// The bounds were measured on the layer shapes of the ST-ViViT, transformer and MLP variants
+// (one AVX-512 core, same binary): with a lhs up to 1 MB the forward kernel ran at 200-230
+// GFLOP/s, Eigen's GEMM at 150-220 and OpenBLAS's at 195-218 (64 x 64 x 1632 tokens: 62 us
+// against 90 and 69). The column-summing kernel (dW = g x^T) beat both on a small result (64 x 64
+// over 1632 columns: 58 us against 99 and 78) but lost to OpenBLAS from 256 x 512 on, hence its
+// own bound.
+inline constexpr Index kDirectMinColumns = 32;
+inline constexpr Index kDirectMaxLhsBytes = Index(1) << 20;
+inline constexpr Index kDirectMinDepth = 128;
+inline constexpr Index kDirectMaxSumBytes = Index(1) << 17;
+// The kernels run on the calling thread: where the product would have run on one thread anyway.
+// In EIGEN_USE_BLAS builds the BLAS threads even small products itself (OpenBLAS on 2 threads
+// made the small space-time block 1.4x faster), so there only inside a SingleThreadedProducts
+// scope or where OpenMP offers no other thread (one thread, or inside a parallel region).
+inline bool direct_on_this_thread(Index m, Index n, Index k) {
+#ifdef EIGEN_USE_BLAS
+  (void)m, (void)n, (void)k;
+  return SingleThreadedProducts::active() || parallel::workers_for(2) == 1;
+#else
+  return one_thread_product(m, n, k);
+#endif
+}
+template <class T>
+bool direct_lhs_sizes(Index m, Index n, Index k) {
+  return m % kConvLanes<T> == 0 && n >= kDirectMinColumns && k > 0 && m * k * Index(sizeof(T)) <= kDirectMaxLhsBytes &&
+         direct_on_this_thread(m, n, k);
+}
+template <class X>
+struct IsTransposeOf : std::false_type {};
+template <class X>
+struct IsTransposeOf<Eigen::Transpose<X>> : std::bool_constant<ColumnMajorStorage<std::remove_const_t<X>>> {};
+
+// dst (+)= lhs * rhs by the kernels when the operands and sizes fit; false (nothing done) otherwise.
+template <class Dst, class Lhs, class Rhs>
+bool direct_product(Dst& dst, const Lhs& lhs, const Rhs& rhs, bool accumulate) {
+  using T = typename Dst::Scalar;
+  if constexpr (!same_real_scalars<Dst, Lhs, Rhs>() || !ColumnMajorStorage<Dst>) {
+    return false;
+  } else {
+    const Index m = dst.rows(), n = dst.cols(), k = lhs.cols();
+    if constexpr (ColumnMajorStorage<Lhs> && ColumnMajorStorage<Rhs>) {  // W x
+      if (!direct_lhs_sizes<T>(m, n, k)) return false;
+      conv_forward(rhs.data(), 1, ConvGeometry::columns(k, n, rhs.outerStride()), lhs.data(), lhs.outerStride(), m, static_cast<const T*>(nullptr),
+                   dst.data(), dst.outerStride(), accumulate);
+      return true;
+    } else if constexpr (IsTransposeOf<Lhs>::value && ColumnMajorStorage<Rhs>) {  // W^T g: W^T copied, then as above
+      if (!direct_lhs_sizes<T>(m, n, k)) return false;
+      T* wt = GemmWorkspace<T>::of_this_thread().lhs(static_cast<std::size_t>(m * k));
+      MatMap<T>(wt, m, k) = lhs;
+      conv_forward(rhs.data(), 1, ConvGeometry::columns(k, n, rhs.outerStride()), static_cast<const T*>(wt), m, m, static_cast<const T*>(nullptr),
+                   dst.data(), dst.outerStride(), accumulate);
+      return true;
+    } else if constexpr (ColumnMajorStorage<Lhs> && IsTransposeOf<Rhs>::value) {  // g x^T: summed over the columns of g and x
+      // dst is m x n here; the sum runs over k columns; x's columns (n values) are whole packets.
+      if (n % kConvLanes<T> != 0 || k < kDirectMinDepth || m * n * Index(sizeof(T)) > kDirectMaxSumBytes || !direct_on_this_thread(m, n, k))
+        return false;
+      const auto& x = rhs.nestedExpression();
+      conv_weight_grad(x.data(), 1, ConvGeometry::columns(n, k, x.outerStride()), lhs.data(), lhs.outerStride(), m, dst.data(),
+                       dst.outerStride(), accumulate);
+      return true;
+    } else {
+      return false;
+    }
+  }
+}
+
 // dst += lhs * rhs through the workspace (only called when workspace_types and workspace_sizes hold).
 template <class Dst, class Lhs, class Rhs>
 void workspace_gemm_add(Dst& dst, const Lhs& lhs, const Rhs& rhs) {
@@ -218,6 +302,7 @@ void product_into(Dst&& dst, const Lhs& lhs, const Rhs& rhs) {
       return;
     }
   }
+  if (detail::direct_product(dst, lhs, rhs, false)) return;
   if constexpr (detail::workspace_types<D, Lhs, Rhs>()) {
     if (detail::workspace_sizes(dst.rows(), dst.cols(), lhs.cols())) {
       dst.setZero();
@@ -238,6 +323,7 @@ void product_add(Dst&& dst, const Lhs& lhs, const Rhs& rhs) {
       return;
     }
   }
+  if (detail::direct_product(dst, lhs, rhs, true)) return;
   if constexpr (detail::workspace_types<D, Lhs, Rhs>()) {
     if (detail::workspace_sizes(dst.rows(), dst.cols(), lhs.cols())) {
       detail::workspace_gemm_add(dst, lhs, rhs);

@@ -9,7 +9,7 @@
 //          column b*Ho*Wo + (y*Wo + x): a feature map flattens to a token sequence for free.
 //   weight (Cout, k*k*Cin), column (ky*k + kx)*Cin + c. PyTorch's weight is (Cout, Cin, k, k):
 //          ours(o, (ky*k + kx)*Cin + c) = torch[o][c][ky][kx] (from_torch_weight does the copy).
-// Computation: direct convolution kernels (conv2d_direct.hpp) on each chunk of images copied with
+// Computation: direct convolution kernels (core/conv_kernels.hpp) on each chunk of images copied with
 // its zero padding: the forward and the weight gradient at every stride, the input gradient at
 // stride 1 as the convolution of the padded output gradient with the flipped weight. At stride > 1
 // the input gradient is W^T dy as one matrix product per chunk, scattered back (col2im). A 1x1
@@ -19,18 +19,19 @@
 // output rows leaves one thread all the rows and both waiting on each other); the weight and bias
 // gradients are summed per chunk and the partials added in chunk order, so results do not depend
 // on the thread count. Inside a SingleThreadedProducts scope (RuntimePolicy::act) everything stays
-// on the calling thread, and in EIGEN_USE_BLAS builds the chunks run in turn (the BLAS threads
-// its products and is never called from a parallel region).
+// on the calling thread; in EIGEN_USE_BLAS builds the chunks that multiply matrices (the input
+// gradient at stride > 1) run in turn (the BLAS threads its products and is never called from a
+// parallel region).
 #include <algorithm>
 #include <cmath>
 #include <string>
 #include <vector>
 
+#include "../core/conv_kernels.hpp"
 #include "../core/error.hpp"
 #include "../core/gemm.hpp"
 #include "../core/layer.hpp"
 #include "../core/parallel.hpp"
-#include "conv2d_direct.hpp"
 
 namespace clam {
 
@@ -90,7 +91,7 @@ class Conv2d {
     const detail::ConvGeometry g = input_geometry();
     for_each_chunk(B, c, [&](Index, Index b0, Index nb, int w) {
       const T* padded = pad_input(x, b0, nb, B, c.pad[static_cast<std::size_t>(w)]);
-      detail::conv_direct(padded, nb, g, c.w.data(), c.w.rows(), cout, cfg_.bias ? c.b.data() : nullptr, y.data() + b0 * npix * cout);
+      detail::conv_forward(padded, nb, g, c.w.data(), c.w.rows(), cout, cfg_.bias ? c.b.data() : nullptr, y.data() + b0 * npix * cout, cout);
     });
   }
 
@@ -116,15 +117,15 @@ class Conv2d {
     for_each_chunk(B, c, [&](Index chunk, Index b0, Index nb, int w) {
       const auto wi = static_cast<std::size_t>(w);
       const T* gc = dy.data() + b0 * npix * cout;
-      detail::conv_weight_grad(pad_input(x, b0, nb, B, c.pad[wi]), nb, g, gc, cout, c.dw.data() + chunk * K * cout);
+      detail::conv_weight_grad(pad_input(x, b0, nb, B, c.pad[wi]), nb, g, gc, cout, cout, c.dw.data() + chunk * K * cout, cout);
       if (cfg_.bias) c.db.col(chunk) = ConstMatMap<T>(gc, cout, nb * npix).rowwise().sum();
       if (!dx) return;
       if (transposed_conv) {
         Mat<T>& dpad = c.dpad[wi];
         ensure_shape(dpad, std::min(images_per_chunk(), B) * gt.image_size() + detail::kConvPadSlack<T>, 1);
         detail::pad_images(gc, nb, out_height(), out_width(), cout, cfg_.kernel - 1 - cfg_.padding, dpad.data());
-        detail::conv_direct(dpad.data(), nb, gt, c.wflip.data(), c.wflip.rows(), cin, static_cast<const T*>(nullptr),
-                            dx->data() + b0 * in_features());
+        detail::conv_forward(dpad.data(), nb, gt, c.wflip.data(), c.wflip.rows(), cin, static_cast<const T*>(nullptr),
+                             dx->data() + b0 * in_features(), cin);
         return;
       }
       Mat<T>& dcols = c.dcols[wi];
@@ -132,7 +133,7 @@ class Conv2d {
       auto chunk_cols = dcols.leftCols(nb * npix);
       product_into(chunk_cols, weight_.value().transpose(), ConstMatMap<T>(gc, cout, nb * npix));
       col2im(dcols.data(), b0, nb, *dx);
-    });
+    }, dx && !transposed_conv);
     for (Index chunk = 0; chunk < nchunks; ++chunk) {
       weight_.grad() += c.dw.middleCols(chunk * K, K);
       if (cfg_.bias) bias_.grad().col(0) += c.db.col(chunk);
@@ -233,14 +234,19 @@ class Conv2d {
   // f(chunk, first image, images, worker) for every chunk of the batch, on the threads
   // parallel::workers_for gives (one inside a SingleThreadedProducts scope), each chunk's products
   // on its own thread; c's per-worker buffers are made here.
+  // `blas` says whether f multiplies matrices (the input gradient at stride > 1): in EIGEN_USE_BLAS
+  // builds those chunks run in turn, since the BLAS threads each product itself and is never
+  // called from a parallel region.
   template <class F>
-  void for_each_chunk(Index B, Cache& c, F&& f) const {
+  void for_each_chunk(Index B, Cache& c, F&& f, bool blas = false) const {
     const Index per = images_per_chunk(), n = chunks(B);
 #ifdef EIGEN_USE_BLAS
-    const int workers = 1;  // the BLAS threads each product itself and is never called from a parallel region
+    const bool serial = blas || SingleThreadedProducts::active();
 #else
-    const int workers = SingleThreadedProducts::active() ? 1 : parallel::workers_for(static_cast<std::size_t>(n));
+    const bool serial = SingleThreadedProducts::active();
+    (void)blas;
 #endif
+    const int workers = serial ? 1 : parallel::workers_for(static_cast<std::size_t>(n));
     for (auto* bufs : {&c.pad, &c.dpad, &c.dcols})
       if (bufs->size() < static_cast<std::size_t>(workers)) bufs->resize(static_cast<std::size_t>(workers));
     parallel::for_tasks(static_cast<std::size_t>(n), workers, [&](std::size_t t, int w) {

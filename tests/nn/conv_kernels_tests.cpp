@@ -1,14 +1,17 @@
-// Conv2d's direct kernels (nn/conv2d_direct.hpp) against a plain convolution summed in double, in
-// float, over shapes that cross every tile boundary of the kernels: 1 to 5 packets of output
-// channels (one to four per block, the last one partial), pixel counts that leave a tail after
-// the register tiles, weight-gradient runs of one to several packets with a partial last one,
-// channel counts that leave every power-of-two tail, strides 1 and 2 (the input gradient's
-// product + col2im path), paddings 0 to 2, kernels 1 to 5. Built twice (tests/nn/CMakeLists.txt):
-// with the project's flags and, where the compiler takes it, with -march=native, so that the
-// AVX2 / AVX-512 tiles run too, not only the SSE2 ones.
+// The register-tiled kernels of core/conv_kernels.hpp against plain sums in double, in float:
+//  - Conv2d's forward and both gradients, over shapes that cross every tile boundary: 1 to 5
+//    packets of output channels (one to four per block, the last one partial), pixel counts that
+//    leave a tail after the register tiles, weight-gradient runs of one to several packets with a
+//    partial last one, channel counts that leave every power-of-two tail, strides 1 and 2 (the
+//    input gradient's product + col2im path), paddings 0 to 2, kernels 1 to 5;
+//  - the small-lhs products of product_into / product_add (core/gemm.hpp): W x, W^T g and g x^T,
+//    into and added to, on matrices and strided blocks, column counts with tails.
+// Built twice (tests/nn/CMakeLists.txt): with the project's flags and, where the compiler takes
+// it, with -march=native, so that the AVX2 / AVX-512 tiles run too, not only the SSE2 ones.
 // Each value must lie within the float bound 2 * K * u * sum |terms| of the double result (K terms).
 #include <clam/core/network.hpp>
 #include <clam/core/rng.hpp>
+#include <clam/core/gemm.hpp>
 #include <clam/nn/conv2d.hpp>
 #include <doctest/doctest.h>
 
@@ -75,7 +78,7 @@ double worst(const Mat<float>& got, const Mat<double>& want, const Mat<double>& 
 
 }  // namespace
 
-TEST_CASE("Conv2d direct kernels: forward and both gradients match the plain convolution across tile boundaries") {
+TEST_CASE("Conv2d: forward and both gradients match the plain convolution across tile boundaries") {
   const struct {
     Conv2d<float>::Config cfg;
     Index batch;
@@ -116,7 +119,7 @@ TEST_CASE("Conv2d direct kernels: forward and both gradients match the plain con
   }
 }
 
-TEST_CASE("Conv2d direct kernels: a second call with the same cache gives the same results (no state left in the buffers)") {
+TEST_CASE("Conv2d: a second call with the same cache gives the same results (no state left in the buffers)") {
   Network<Conv2d<float>> conv(Conv2d<float>::Config{10, 10, 16, 32, 3, 1, 1}, 5);
   Rng r(3);
   Mat<float> x(conv.in_features(), 6), dy(conv.out_features(), 6), small(conv.in_features(), 1), y1, y2, dx1, dx2, ys;
@@ -135,4 +138,64 @@ TEST_CASE("Conv2d direct kernels: a second call with the same cache gives the sa
   CHECK(y2 == y1);
   CHECK(dx2 == dx1);
   CHECK(conv.net().weight().grad() == dw1);
+}
+
+TEST_CASE("small-lhs products (W x, W^T g, g x^T) by the register-tiled kernels: the double-precision product, blocks, accumulation") {
+  constexpr Index S = detail::kConvLanes<float>;
+  // m: whole packets for every packet width (16 floats with AVX-512), 1 to 5 packets per column;
+  // n: at least kDirectMinColumns, with pixel-tile tails; k: short, odd and long sums.
+  const Index shapes[][3] = {{16, 32, 1}, {32, 37, 64}, {64, 100, 7}, {48, 61, 256}, {80, 140, 130}, {256, 33, 64}, {32, 150, 64}, {48, 200, 48}, {16, 129, 16}};
+  for (const auto& s : shapes) {
+    const Index m = s[0], n = s[1], k = s[2];
+    INFO(m << "x" << n << "x" << k);
+    REQUIRE(m % S == 0);
+    REQUIRE(detail::direct_lhs_sizes<float>(m, n, k));
+    Rng r(static_cast<std::uint64_t>(m * 1000 + n * 10 + k));
+    Mat<float> Wfull(m + 3, k + 1), Xfull(k + 2, n), Wt(k, m), G(m, n);
+    for (Mat<float>* a : {&Wfull, &Xfull, &Wt, &G}) fill_uniform(*a, r, -1.0, 1.0);
+    const auto W = Wfull.block(1, 1, m, k);  // outer stride m + 3
+    const auto X = Xfull.topRows(k);         // outer stride k + 2
+    auto near = [&](const Mat<float>& got, const Eigen::MatrixXd& want, const Eigen::MatrixXd& abs_sum, double terms) {
+      return worst(got, want, abs_sum, terms) < 1;
+    };
+    // W x and W^T g, into and added to.
+    const Eigen::MatrixXd y = W.cast<double>() * X.cast<double>(), y_abs = W.cast<double>().cwiseAbs() * X.cast<double>().cwiseAbs();
+    Mat<float> out(m, n), acc(m, n);
+    fill_uniform(acc, r, -1.0, 1.0);
+    const Eigen::MatrixXd acc0 = acc.cast<double>();
+    product_into(out, W, X);
+    CHECK(near(out, y, y_abs, double(k)));
+    product_add(acc, W, X);
+    CHECK(near(acc, acc0 + y, acc0.cwiseAbs() + y_abs, double(k + 1)));
+    const Eigen::MatrixXd yt = Wt.transpose().cast<double>() * X.cast<double>();
+    const Eigen::MatrixXd yt_abs = Wt.transpose().cast<double>().cwiseAbs() * X.cast<double>().cwiseAbs();
+    product_into(out, Wt.transpose(), X);
+    CHECK(near(out, yt, yt_abs, double(k)));
+    // g x^T (m x k, summed over the n columns): x^T's rows (k values) must be whole packets.
+    if (k % S == 0 && n >= detail::kDirectMinDepth) {
+      Mat<float> dw(m, k), dw_acc(m, k);
+      fill_uniform(dw_acc, r, -1.0, 1.0);
+      const Eigen::MatrixXd dw0 = dw_acc.cast<double>();
+      const Eigen::MatrixXd d = G.cast<double>() * X.cast<double>().transpose();
+      const Eigen::MatrixXd d_abs = G.cast<double>().cwiseAbs() * X.cast<double>().cwiseAbs().transpose();
+      product_into(dw, G, X.transpose());
+      CHECK(near(dw, d, d_abs, double(n)));
+      product_add(dw_acc, G, X.transpose());
+      CHECK(near(dw_acc, dw0 + d, dw0.cwiseAbs() + d_abs, double(n + 1)));
+    }
+    // Deterministic: the same call gives the same bits.
+    Mat<float> again(m, n);
+    product_into(out, W, X);
+    product_into(again, W, X);
+    CHECK(again == out);
+  }
+  // The column-summing kernel on a shape that takes it: 64 x 64 weights, 1632 tokens (ST-ViViT small).
+  Rng r(5);
+  Mat<float> G(64, 1632), X(64, 1632), dw(64, 64);
+  fill_uniform(G, r, -1.0, 1.0);
+  fill_uniform(X, r, -1.0, 1.0);
+  product_into(dw, G, X.transpose());
+  const Eigen::MatrixXd d = G.cast<double>() * X.cast<double>().transpose();
+  const Eigen::MatrixXd d_abs = G.cast<double>().cwiseAbs() * X.cast<double>().cwiseAbs().transpose();
+  CHECK(worst(dw, d, d_abs, 1632.0) < 1);
 }
