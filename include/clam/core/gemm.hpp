@@ -206,10 +206,10 @@ inline bool one_thread_product(Index m, Index n, Index k) {
 
 // ---- small-lhs products by the register-tiled kernels (conv_kernels.hpp) ----
 // The bounds were measured on the layer shapes of the ST-ViViT, transformer and MLP variants
-// (one AVX-512 core, same binary): with a lhs up to 1 MB the forward kernel ran at 200-230
-// GFLOP/s, Eigen's GEMM at 150-220 and OpenBLAS's at 195-218 (64 x 64 x 1632 tokens: 62 us
-// against 90 and 69). The column-summing kernel (dW = g x^T) beat both on a small result (64 x 64
-// over 1632 columns: 58 us against 99 and 78) but lost to OpenBLAS from 256 x 512 on, hence its
+// (one AVX-512 core): with a lhs up to 1 MB the forward kernel ran at 200-230 GFLOP/s, Eigen's
+// GEMM at 145-160 and OpenBLAS's at 195-218 (64 x 64 x 1632 tokens: 62 us against 90 and 69).
+// The column-summing kernel (dW = g x^T) beat both on a small result (64 x 64 over 1632 columns:
+// 58 us against 99 and 78) but lost to OpenBLAS from a 128 x 512 result (256 KB) on, hence its
 // own bound.
 inline constexpr Index kDirectMinColumns = 32;
 inline constexpr Index kDirectMaxLhsBytes = Index(1) << 20;
