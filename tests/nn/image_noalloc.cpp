@@ -1,8 +1,8 @@
 // Inference with the image and space-time layers allocates nothing after warm-up: operator new,
 // malloc and Eigen's own allocation guard are all counted (tests/support/noalloc.hpp). Covers
-// Conv2d (padded chunks for the direct kernels, and the 1x1 path), MaxPool2d, the IMPALA encoder (flat and tokens), the
-// space-time encoder and decoder blocks (causal), PatchUnembedding and the ACT policy head on CNN
-// tokens (the image policy's whole forward pass) and on state tokens.
+// Conv2d (padded chunks for the direct kernels, and the 1x1 path), MaxPool2d, the IMPALA encoder
+// (flat and tokens), the space-time encoder and decoder blocks (causal), PatchUnembedding and the
+// ACT policy head on CNN tokens (the image policy's whole forward pass) and on state tokens.
 #include "support/noalloc.hpp"  // first: it sets up Eigen's allocation guard
 
 #include <clam/clam.hpp>
