@@ -141,7 +141,7 @@ TEST_CASE("Conv2d: a second call with the same cache gives the same results (no 
 }
 
 TEST_CASE("small-lhs products (W x, W^T g, g x^T) by the register-tiled kernels: the double-precision product, blocks, accumulation") {
-  constexpr Index S = detail::kConvLanes<float>;
+  constexpr Index S = detail::kPacketLanes<float>;
   // m: whole packets for every packet width (16 floats with AVX-512), 1 to 5 packets per column;
   // n: at least kDirectMinColumns, with pixel-tile tails; k: short, odd and long sums.
   const Index shapes[][3] = {{16, 32, 1}, {32, 37, 64}, {64, 100, 7}, {48, 61, 256}, {80, 140, 130}, {256, 33, 64}, {32, 150, 64}, {48, 200, 48}, {16, 129, 16}};

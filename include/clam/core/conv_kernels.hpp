@@ -25,12 +25,6 @@ CLAM_PACKET_CODE_BEGIN
 
 namespace clam::detail {
 
-template <class T>
-using ConvPacket = typename Eigen::internal::packet_traits<T>::type;
-template <class T>
-inline constexpr int kConvLanes = Eigen::internal::unpacket_traits<ConvPacket<T>>::size;
-inline constexpr int kConvRegisters = static_cast<int>(EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS);  // vector registers
-
 // One direct convolution: source images already zero-padded (channels fastest), windows of
 // kernel x kernel pixels every `stride` pixels, out_h x out_w windows per image.
 struct ConvGeometry {
@@ -47,9 +41,9 @@ struct ConvGeometry {
 };
 
 // Values the weight-gradient loads may read past the last window (their lanes are discarded):
-// a padded buffer ends with this many zeros; a matrix needs rows % kConvLanes == 0 instead.
+// a padded buffer ends with this many zeros; a matrix needs rows % kPacketLanes == 0 instead.
 template <class T>
-inline constexpr Index kConvPadSlack = kConvLanes<T>;
+inline constexpr Index kConvPadSlack = kPacketLanes<T>;
 
 // nb images (h, w, c) from src into dst, each surrounded by `pad` zero pixels; dst holds
 // nb * (h + 2 pad) * (w + 2 pad) * c values, then kConvPadSlack zeros.
@@ -85,8 +79,8 @@ struct ConvTilePixels {
 template <class T, int R, int NR, bool Accumulate>
 inline void conv_tile(const ConvTilePixels<T, NR>& px, const ConvGeometry& g, const T* w, Index ldw, const T* bias, Index valid) {
   namespace ei = Eigen::internal;
-  using P = ConvPacket<T>;
-  constexpr int S = kConvLanes<T>;
+  using P = PacketOf<T>;
+  constexpr int S = kPacketLanes<T>;
   P acc[NR][R];
   if constexpr (Accumulate) {
     for (int j = 0; j < NR; ++j)
@@ -127,7 +121,7 @@ inline void conv_tile(const ConvTilePixels<T, NR>& px, const ConvGeometry& g, co
 // packets and a broadcast; at most 12 (each pixel's window pointer wants a register too; 16 and
 // more measured slower).
 template <int R>
-inline constexpr int kConvTilePixels = std::max(1, std::min(12, (kConvRegisters - R - 1) / R));
+inline constexpr int kConvTilePixels = std::max(1, std::min(12, (kVectorRegisters - R - 1) / R));
 
 // Output channels [co0, co0 + R * S) (the last ones may be fewer: `valid`) for every pixel of the
 // nb images, in (image, y, x) order; pixel p's outputs start at y + p * ldy.
@@ -163,7 +157,7 @@ void conv_channel_block(const T* src, Index nb, const ConvGeometry& g, const T* 
 
 template <class T, bool Accumulate>
 void conv_forward_blocks(const T* src, Index nb, const ConvGeometry& g, const T* w, Index ldw, Index cout, const T* bias, T* y, Index ldy) {
-  constexpr int S = kConvLanes<T>;
+  constexpr int S = kPacketLanes<T>;
   for (Index co0 = 0; co0 < cout;) {
     const Index packets = std::min<Index>(4, (cout - co0 + S - 1) / S), valid = std::min<Index>(packets * S, cout - co0);
     switch (packets) {
@@ -199,8 +193,8 @@ template <class T, int R, int NR, bool Accumulate>
 void conv_weight_grad_tile(const T* src, Index nb, const ConvGeometry& g, Index ky, Index r0, const T* dy, Index ldg, Index co0, T* dw,
                            Index lddw) {
   namespace ei = Eigen::internal;
-  using P = ConvPacket<T>;
-  constexpr int S = kConvLanes<T>;
+  using P = PacketOf<T>;
+  constexpr int S = kPacketLanes<T>;
   P acc[NR][R];
   for (int j = 0; j < NR; ++j)
     for (int r = 0; r < R; ++r) acc[j][r] = ei::pset1<P>(T(0));
@@ -238,7 +232,7 @@ void conv_weight_grad_tile(const T* src, Index nb, const ConvGeometry& g, Index 
 template <int R>
 inline constexpr int kConvGradChannels = [] {
   int n = 16;
-  while (n > 1 && n * R + R + 1 > kConvRegisters) n /= 2;
+  while (n > 1 && n * R + R + 1 > kVectorRegisters) n /= 2;
   return n;
 }();
 
@@ -261,7 +255,7 @@ void conv_weight_grad_block(const T* src, Index nb, const ConvGeometry& g, Index
 
 template <class T, bool Accumulate>
 void conv_weight_grad_runs(const T* src, Index nb, const ConvGeometry& g, const T* dy, Index ldg, Index cout, T* dw, Index lddw) {
-  constexpr int S = kConvLanes<T>;
+  constexpr int S = kPacketLanes<T>;
   const Index run = g.run();
   for (Index ky = 0; ky < g.kernel; ++ky)
     for (Index r0 = 0; r0 < run;) {

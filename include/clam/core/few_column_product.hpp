@@ -25,8 +25,8 @@ inline constexpr Index kFewColumnsMax = 8;
 template <class T, int N, int R>
 inline void few_columns_block(Index i, Index k, const T* a, Index lda, const T* b, Index ldb, T* c, Index ldc) {
   namespace ei = Eigen::internal;
-  using P = typename ei::packet_traits<T>::type;
-  constexpr int S = ei::packet_traits<T>::size;
+  using P = PacketOf<T>;
+  constexpr int S = kPacketLanes<T>;
   P acc[N][R];
   for (int j = 0; j < N; ++j)
     for (int r = 0; r < R; ++r) acc[j][r] = ei::pset1<P>(T(0));
@@ -48,10 +48,10 @@ inline void few_columns_block(Index i, Index k, const T* a, Index lda, const T* 
 
 template <class T, int N>
 void few_columns_add(Index m, Index k, const T* a, Index lda, const T* b, Index ldb, T* c, Index ldc) {
-  constexpr int S = Eigen::internal::packet_traits<T>::size;
+  constexpr int S = kPacketLanes<T>;
   // Row packets per block: as many as the registers hold next to N x R accumulators, R loads and
   // one broadcast (16 registers with SSE / AVX2, 32 with AVX-512).
-  constexpr int kRegs = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS;
+  constexpr int kRegs = kVectorRegisters;
   constexpr int R = std::max(1, std::min(4, (kRegs - 1) / (N + 1)));
   Index i = 0;
   for (; i + R * S <= m; i += R * S) few_columns_block<T, N, R>(i, k, a, lda, b, ldb, c, ldc);

@@ -229,8 +229,13 @@ inline bool direct_on_this_thread(Index m, Index n, Index k) {
 }
 template <class T>
 bool direct_lhs_sizes(Index m, Index n, Index k) {
-  return m % kConvLanes<T> == 0 && n >= kDirectMinColumns && k > 0 && m * k * Index(sizeof(T)) <= kDirectMaxLhsBytes &&
+  return m % kPacketLanes<T> == 0 && n >= kDirectMinColumns && k > 0 && m * k * Index(sizeof(T)) <= kDirectMaxLhsBytes &&
          direct_on_this_thread(m, n, k);
+}
+// dst (m x n) = g x^T summed over k columns; x's columns (n values) must be whole packets.
+template <class T>
+bool direct_sum_sizes(Index m, Index n, Index k) {
+  return n % kPacketLanes<T> == 0 && k >= kDirectMinDepth && m * n * Index(sizeof(T)) <= kDirectMaxSumBytes && direct_on_this_thread(m, n, k);
 }
 template <class X>
 struct IsTransposeOf : std::false_type {};
@@ -258,9 +263,7 @@ bool direct_product(Dst& dst, const Lhs& lhs, const Rhs& rhs, bool accumulate) {
                    dst.data(), dst.outerStride(), accumulate);
       return true;
     } else if constexpr (ColumnMajorStorage<Lhs> && IsTransposeOf<Rhs>::value) {  // g x^T: summed over the columns of g and x
-      // dst is m x n here; the sum runs over k columns; x's columns (n values) are whole packets.
-      if (n % kConvLanes<T> != 0 || k < kDirectMinDepth || m * n * Index(sizeof(T)) > kDirectMaxSumBytes || !direct_on_this_thread(m, n, k))
-        return false;
+      if (!direct_sum_sizes<T>(m, n, k)) return false;
       const auto& x = rhs.nestedExpression();
       conv_weight_grad(x.data(), 1, ConvGeometry::columns(n, k, x.outerStride()), lhs.data(), lhs.outerStride(), m, dst.data(),
                        dst.outerStride(), accumulate);

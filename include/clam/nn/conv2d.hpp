@@ -201,7 +201,7 @@ class Conv2d {
     return {out_height() + 2 * q, out_width() + 2 * q, cfg_.out_channels, cfg_.height, cfg_.width, cfg_.kernel, 1};
   }
   static Index whole_packets(Index n) {
-    constexpr Index S = detail::kConvLanes<T>;
+    constexpr Index S = detail::kPacketLanes<T>;
     return (n + S - 1) / S * S;
   }
   // Images b0 .. b0 + nb of x, zero-padded, into buf (sized for the largest chunk of a batch of B,

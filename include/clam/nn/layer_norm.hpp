@@ -20,18 +20,13 @@ CLAM_PACKET_CODE_BEGIN
 
 namespace clam::detail {
 
-template <class T>
-using LnPacket = typename Eigen::internal::packet_traits<T>::type;
-template <class T>
-inline constexpr Index kLnLanes = Eigen::internal::unpacket_traits<LnPacket<T>>::size;
-
 // sum_i f(x_i) over one column, f(v) = v (Squares false) or (v - mean)^2 (true): four packet
 // accumulators (the adds are latency-bound with one), then the scalar tail.
 template <bool Squares, class T>
 T ln_column_sum(const T* x, Index d, T mean) {
   namespace ei = Eigen::internal;
-  using P = LnPacket<T>;
-  constexpr Index S = kLnLanes<T>;
+  using P = PacketOf<T>;
+  constexpr Index S = kPacketLanes<T>;
   const P pm = ei::pset1<P>(mean);
   auto term = [&](Index i, P acc) {
     const P v = ei::ploadu<P>(x + i);
@@ -60,8 +55,8 @@ T ln_column_sum(const T* x, Index d, T mean) {
 template <class T>
 void ln_normalise(const T* x, Index d, T mean, T r, const T* w, const T* b, T* y) {
   namespace ei = Eigen::internal;
-  using P = LnPacket<T>;
-  constexpr Index S = kLnLanes<T>;
+  using P = PacketOf<T>;
+  constexpr Index S = kPacketLanes<T>;
   const P pm = ei::pset1<P>(mean), pr = ei::pset1<P>(r);
   Index i = 0;
   if (w) {
@@ -81,8 +76,8 @@ template <class T>
 void ln_backward_sweep(const T* x, const T* g, Index d, T mean, T r, const T* w, T* xhat, T* dgamma, T* dbeta, T& s1,
                        T& s2) {
   namespace ei = Eigen::internal;
-  using P = LnPacket<T>;
-  constexpr Index S = kLnLanes<T>;
+  using P = PacketOf<T>;
+  constexpr Index S = kPacketLanes<T>;
   const P pm = ei::pset1<P>(mean), pr = ei::pset1<P>(r);
   P a1 = ei::pset1<P>(T(0)), a2 = a1;
   Index i = 0;
@@ -117,8 +112,8 @@ void ln_backward_sweep(const T* x, const T* g, Index d, T mean, T r, const T* w,
 template <class T>
 void ln_input_gradient(const T* g, const T* xhat, Index d, T r, T m1, T m2, const T* w, T* dx) {
   namespace ei = Eigen::internal;
-  using P = LnPacket<T>;
-  constexpr Index S = kLnLanes<T>;
+  using P = PacketOf<T>;
+  constexpr Index S = kPacketLanes<T>;
   const P pr = ei::pset1<P>(r), p1 = ei::pset1<P>(m1), p2 = ei::pset1<P>(m2);
   Index i = 0;
   for (; i + S <= d; i += S) {
