@@ -82,7 +82,7 @@ TEST_CASE("an image policy converts the uint8 frame as FrameStore does, then run
     const SingleThreadedProducts as_act;  // the products as act() runs them (few-columns kernel included)
     store.gather_frames(std::span<const Index>(&id, 1), x);
     typename Img::Cache c;
-    parts.pol.forward(x, plan, c, Context::eval());
+    parts.pol.forward(x, plan, c, Context::inference());  // act()'s context (the folded ACT head)
     z = plan.topRows(kLatent);
     typename Net::Cache dc;
     parts.dec.forward(z, a, dc, Context::eval());
@@ -208,7 +208,7 @@ TEST_CASE("temporal ensembling of a latent policy averages the decoded actions o
     const Index id = 0;
     store.gather_frames(std::span<const Index>(&id, 1), x);
     typename Img::Cache c;
-    parts.pol.forward(x, plan, c, Context::eval());
+    parts.pol.forward(x, plan, c, Context::inference());  // act()'s context (the folded ACT head)
     typename Net::Cache dc;
     const Mat<float> z = Eigen::Map<const Mat<float>>(plan.data(), kLatent, kChunk);
     parts.dec.forward(z, act, dc, Context::eval());

@@ -1,6 +1,7 @@
 // Behaviour of the image and space-time layers beyond their gradients: the causal temporal mask
 // does not leak later frames (with a non-causal negative control), layouts (NHWC feature maps as
-// tokens, patch round trips, token transposes, chunk order of the ACT head), sinusoidal tables,
+// tokens, patch round trips, token transposes, chunk order of the ACT head, its folded deployed
+// forward against the plain one), sinusoidal tables,
 // PyTorch's initialisation bounds, and named errors for bad configurations and shapes.
 #include <clam/clam.hpp>
 #include <clam/nn/act_policy_head.hpp>
@@ -18,6 +19,8 @@
 
 #include <cmath>
 #include <string>
+#include <tuple>
+#include <type_traits>
 
 using namespace clam;
 using M = Mat<double>;
@@ -290,6 +293,63 @@ TEST_CASE("StateTokens: token i is W_i x + b_i; ActPolicyHead: chunk-major (chun
   H h(cfg);
   H::Cache hc;
   CHECK(error_of([&] { h.forward(M::Zero(5, 4), a, hc, Context::eval()); }).find("multiple of memory_tokens 3") != std::string::npos);
+}
+
+TEST_CASE("ActPolicyHead with fixed weights (Context::inference, the folded memory) gives the eval forward's values") {
+  using H = ActPolicyHead<double>;
+  using E = ImpalaEncoder<double>;
+  using ImagePolicy = Sequential<E, H>;
+  using StatePolicy = Sequential<StateTokens<double>, H>;
+  // Compares the folded forward with the plain one on the same weights for batches 1 and 3; the
+  // folded cache is reused across inputs and batch sizes (its tables depend on the weights only).
+  auto compare = [](auto& net, Index in_rows, const char* what) {
+    INFO(what);
+    typename std::decay_t<decltype(net.net())>::Cache plain, folded;
+    for (Index b : {Index(1), Index(3), Index(1)}) {
+      const M x = random_input(in_rows, b, 40 + std::uint64_t(b));
+      M y0, y1;
+      net.forward(x, y0, plain, Context::eval());
+      net.forward(x, y1, folded, Context::inference());
+      REQUIRE(y1.rows() == y0.rows());
+      REQUIRE(y1.cols() == y0.cols());
+      CHECK((y1 - y0).cwiseAbs().maxCoeff() < 1e-11 * (1 + y0.cwiseAbs().maxCoeff()));
+      CHECK(y0.cwiseAbs().maxCoeff() > 1e-3);  // not a trivially zero output
+    }
+    const auto& head_cache = std::get<1>(folded.layers);
+    CHECK(head_cache.folded);  // the folded path ran (the plain one leaves it unset)
+    CHECK_FALSE(std::get<1>(plain.layers).folded);
+  };
+  H::Config h;
+  h.dim = 16;
+  h.heads = 2;
+  h.ff_dim = 32;
+  h.layers = 3;
+  h.chunk = 3;
+  h.out = 2;
+  h.dropout = 0.1;  // off in eval, both ways
+  {
+    E::Config e;
+    e.height = e.width = 16;
+    e.stage_channels = {4, 8, 8};
+    e.blocks = 1;
+    e.output = E::Output::tokens;
+    e.out = 0;
+    const E shape_only(e);
+    h.in_dim = shape_only.out_features();
+    h.memory_tokens = shape_only.tokens();
+    h.grid_width = shape_only.map_width();  // 2-D positions on the memory
+    Network<ImagePolicy> img(ImagePolicy::Config(e, h), 3);
+    compare(img, 16 * 16 * 3, "image tokens, 2-D memory positions, post-norm, causal");
+  }
+  h.in_dim = 16;
+  h.memory_tokens = 4;
+  h.grid_width = 0;
+  h.memory_positions = false;
+  h.norm_first = true;
+  h.causal = false;
+  h.layers = 1;
+  Network<StatePolicy> st(StatePolicy::Config({5, 4, 16}, h), 4);
+  compare(st, 5, "state tokens, no positions, pre-norm, one layer");
 }
 
 TEST_CASE("space-time layers: named shape errors") {

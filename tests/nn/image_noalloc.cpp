@@ -39,12 +39,13 @@ Mat<F> random_input(Index rows, Index cols, std::uint64_t seed) {
   return x;
 }
 // Warm-up forward, then `calls` guarded eval forwards; the output must not change.
+// inference: Context::inference() (fixed weights, what RuntimePolicy passes) instead of eval.
 template <class L>
-void check_layer(const char* what, const typename L::Config& cfg, const Mat<F>& x, Index seq_len = 1, int calls = 5) {
+void check_layer(const char* what, const typename L::Config& cfg, const Mat<F>& x, Index seq_len = 1, int calls = 5, bool inference = false) {
   Network<L> net(cfg, 1);
   Mat<F> y;
   typename L::Cache cache;
-  const Context ctx = Context::eval(seq_len);
+  const Context ctx = inference ? Context::inference(seq_len) : Context::eval(seq_len);
   net.forward(x, y, cache, ctx);
   const Mat<F> y0 = y;
   report(what, noalloc::guarded([&] {
@@ -199,6 +200,8 @@ TEST_CASE("ACT policy head eval forward allocates nothing: on CNN tokens (image 
   using ImagePolicy = Sequential<Enc, Head>;
   check_layer<ImagePolicy>("ImpalaEncoder tokens -> ActPolicyHead (dim 512), batch 1", ImagePolicy::Config(e, h),
                            random_input(64 * 64 * 3, 1, 10), 1, 3);
+  check_layer<ImagePolicy>("the same, fixed weights (folded memory)", ImagePolicy::Config(e, h), random_input(64 * 64 * 3, 1, 10), 1, 3,
+                           true);
   h.dim = 128;
   h.heads = 4;
   h.ff_dim = 512;
@@ -210,4 +213,6 @@ TEST_CASE("ACT policy head eval forward allocates nothing: on CNN tokens (image 
   using StatePolicy = Sequential<StateTokens<F>, Head>;
   check_layer<StatePolicy>("StateTokens(17 -> 4 x 64) -> ActPolicyHead, batch 1", StatePolicy::Config({17, 4, 64}, h), random_input(17, 1, 11),
                            1, 20);
+  check_layer<StatePolicy>("the same, fixed weights (folded memory)", StatePolicy::Config({17, 4, 64}, h), random_input(17, 1, 11), 1, 20,
+                           true);
 }

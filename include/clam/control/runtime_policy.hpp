@@ -12,7 +12,9 @@
 // call; the action for time t is the mean of every prediction made for t, weighted by
 // w_i = exp(-m i) with w_0 the oldest prediction; m = Spec::ensemble_decay, 0.01 by default).
 // act() allocates nothing after construction, also in OpenMP builds where Eigen threads its
-// products: its products run on the calling thread (SingleThreadedProducts). Saved and loaded as one checkpoint that also
+// products: its products run on the calling thread (SingleThreadedProducts). It runs the policy
+// with Context::inference(): the weights are this object's and fixed, so layers may reuse tables
+// derived from them (an ACT head folds its memory projection into its keys and values). Saved and loaded as one checkpoint that also
 // stores the network configurations, so load() needs no sizes from the caller.
 #include <algorithm>
 #include <cmath>
@@ -99,7 +101,9 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
   Index obs_dim() const override { return spec_.obs_dim; }
   Index act_dim() const override { return spec_.act_dim; }
   const Spec& spec() const { return spec_; }
-  Network<PolicyNet>& policy() { return policy_; }
+  // Read-only: act() keeps tables derived from the policy's weights (Context::inference), which
+  // changing them behind its back would leave stale.
+  const Network<PolicyNet>& policy() const { return policy_; }
   const Normalizer<T>& obs_normalizer() const { return obs_norm_; }
   // Actions are clamped into [low, high] after de-normalisation (a robot command out of limits
   // is never produced).
@@ -301,7 +305,7 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
   // Runs the policy on obs_ (already converted). Temporal ensembling keeps every chunk as k
   // actions (decoded at once) in a ring of the last k plans.
   void plan() {
-    const Context ctx = Context::eval();
+    const Context ctx = Context::inference();
     policy_.forward(obs_, out_, policy_cache_, ctx);
     next_ = 0;
     pending_ = spec_.open_loop_chunk ? spec_.chunk : 1;
@@ -360,7 +364,7 @@ class RuntimePolicy : public ActionPolicy<typename PolicyNet::Scalar> {
   void allocate() {
     obs_.setZero(spec_.obs_dim, 1);
     step_.setZero(spec_.latent_dim, 1);
-    const Context ctx = Context::eval();
+    const Context ctx = Context::inference();  // the warm-up also computes the layers' weight tables
     policy_.forward(obs_, out_, policy_cache_, ctx);
     if constexpr (has_decoder) decoder_->forward(step_, dec_out_, decoder_cache_, ctx);
     if (!spec_.normalize_actions && act_norm_.dim() == 0) act_norm_ = Normalizer<T>(spec_.act_dim);

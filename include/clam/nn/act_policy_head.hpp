@@ -15,6 +15,8 @@
 //             feed-forward; post-norm);
 //   y       = head(h) (Linear dim -> out per query), written straight into the (chunk * out, B)
 //             output, which has the bytes of (out, B * chunk).
+// Deployed (Context::fixed_weights, what RuntimePolicy passes): the same values by fewer FLOPs,
+// the memory projection folded into the layers' keys and values (forward_folded).
 // Defaults: chunk 5 (the paper's, 1 s at 5 Hz) and width 512 (its "k x 512" queries); heads 8,
 // ff 2048, 3 layers, dropout 0.1 and ReLU are ACT-like choices, not the paper's.
 // Parameter names: memory_proj.*, queries (dim, chunk), decoder.layers.<i>.* (the names of
@@ -23,6 +25,7 @@
 #include <vector>
 
 #include "../core/error.hpp"
+#include "../core/gemm.hpp"
 #include "../core/layer.hpp"
 #include "linear.hpp"
 #include "sinusoidal_embedding.hpp"
@@ -53,6 +56,13 @@ class ActPolicyHead {
     std::vector<Mat<T>> out;  // output of every decoder layer, (dim, B * chunk)
     Mat<T> mem, q;            // memory tokens (dim, B * M), query tokens (dim, B * chunk)
     Mat<T> dmem, g[2];
+    // Context::fixed_weights (a deployed head, RuntimePolicy): the memory's affine map folded into
+    // every layer's keys and values, rows [2 dim i, 2 dim (i + 1)) of kv = kv_weight x + kv_offset
+    // for layer i, and the first layer's self-attention half, which sees only the constant queries,
+    // computed once (first_h1, first_q: one sample's residual stream and projected queries).
+    bool folded = false;
+    Mat<T> kv_weight, kv_offset, first_h1, first_q;  // (2 dim layers, in_dim), (2 dim layers, M), (dim, k) x 2
+    Mat<T> kv, h1, qp;                                // per call: (2 dim layers, B M), (dim, B k) x 2
   };
 
   explicit ActPolicyHead(const Config& c)
@@ -87,6 +97,7 @@ class ActPolicyHead {
   }
 
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
+    if (ctx.fixed_weights && !ctx.training) return forward_folded(x, y, c, ctx);
     const Index M = cfg_.memory_tokens, k = cfg_.chunk, B = samples(x);
     ensure_shape(c.mem, cfg_.dim, x.cols());
     memory_proj_.apply(x, c.mem);
@@ -134,6 +145,64 @@ class ActPolicyHead {
   }
 
  private:
+  // The forward of a head whose weights stay fixed (Context::fixed_weights), the same values up to
+  // float rounding. Every layer's cross-attention keys and values are an affine map of the
+  // memory, itself affine in the input tokens x: [k; v] = W_kv (W_m x + b_m + P) + b_kv, so
+  // (W_kv W_m) and (W_kv (b_m + P) + b_kv) are computed once and each call makes one product of
+  // in_dim-wide tokens instead of the memory projection plus a (2 dim x dim) product per layer (the
+  // image policy: 32-wide CNN tokens against 512-wide keys, 10x fewer FLOPs per call). The first
+  // layer's self-attention sees the learned queries only, so its result is computed once too.
+  void forward_folded(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
+    const Index M = cfg_.memory_tokens, k = cfg_.chunk, B = samples(x), d = cfg_.dim;
+    const Context dctx = ctx.with_layout(k, M);
+    const std::size_t n = layers_.size();
+    c.layers.resize(n);
+    c.out.resize(n);
+    if (!c.folded) fold(c, dctx);
+    ensure_shape(c.kv, 2 * d * Index(n), B * M);
+    for (Index b = 0; b < B; ++b) c.kv.middleCols(b * M, M) = c.kv_offset;
+    product_add(c.kv, c.kv_weight, x);
+    ensure_shape(c.h1, d, B * k);
+    ensure_shape(c.qp, d, B * k);
+    for (Index b = 0; b < B; ++b) {
+      c.h1.middleCols(b * k, k) = c.first_h1;
+      c.qp.middleCols(b * k, k) = c.first_q;
+    }
+    const Mat<T>* in = nullptr;
+    for (std::size_t i = 0; i < n; ++i) {
+      const auto kv = c.kv.middleRows(2 * d * Index(i), 2 * d);
+      if (i == 0) {
+        layers_[0].forward_projected(c.h1, c.qp, kv, c.out[0], c.layers[0], dctx);
+      } else {
+        const Mat<T>& query_in = layers_[i].self_attention_half(*in, c.layers[i], dctx);
+        layers_[i].cross_attention().project_queries(query_in, c.qp);
+        layers_[i].forward_projected(c.layers[i].h1, c.qp, kv, c.out[i], c.layers[i], dctx);
+      }
+      in = &c.out[i];
+    }
+    ensure_shape(y, out_features(), B);
+    MatMap<T> ym(y.data(), cfg_.out, B * k);
+    head_.apply(*in, ym);
+  }
+  // The tables of forward_folded, once per cache.
+  void fold(Cache& c, const Context& dctx) const {
+    const Index d = cfg_.dim, L = Index(layers_.size());
+    Mat<T> offset = memory_proj_.bias().value().col(0).replicate(1, cfg_.memory_tokens);
+    if (cfg_.memory_positions) offset += memory_pos_;
+    c.kv_weight.resize(2 * d * L, cfg_.in_dim);
+    c.kv_offset.resize(2 * d * L, cfg_.memory_tokens);
+    for (Index i = 0; i < L; ++i)
+      layers_[static_cast<std::size_t>(i)].cross_attention().fold_memory_map(memory_proj_.weight().value(), offset,
+                                                                             c.kv_weight.middleRows(2 * d * i, 2 * d),
+                                                                             c.kv_offset.middleRows(2 * d * i, 2 * d));
+    const Mat<T> q = queries_.value() + query_pos_;  // one sample's queries
+    typename Block::Cache first;
+    const Mat<T>& query_in = layers_[0].self_attention_half(q, first, dctx);
+    c.first_h1 = first.h1;
+    layers_[0].cross_attention().project_queries(query_in, c.first_q);
+    c.folded = true;
+  }
+
   static const Config& checked(const Config& c) {
     auto need = [](bool ok, const std::string& m) { require(ok, "ActPolicyHead: " + m); };
     need(c.in_dim > 0 && c.memory_tokens > 0, "in_dim and memory_tokens must be positive (got " + std::to_string(c.in_dim) + ", " +

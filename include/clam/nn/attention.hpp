@@ -100,6 +100,33 @@ class MultiHeadAttention {
     project_backward(memory, 1, 2, c.d_mem_proj, dmemory, true);
   }
 
+  // Cross-attention from parts computed elsewhere (a deployed ActPolicyHead, which folds its
+  // memory into the keys and values): q the projected queries (d, Nq) (project_queries), kv the
+  // projected [k; v] (2d, Nk); the layout and padding come from ctx as in forward_cross.
+  template <class Q, class KV>
+  void forward_cross_projected(const Q& q, const KV& kv, Mat<T>& y, Cache& c, const Context& ctx) const {
+    const Index d = cfg_.dim;
+    if (q.rows() != d || kv.rows() != 2 * d)
+      throw ShapeError("MultiHeadAttention: projected queries / keys and values have " + std::to_string(q.rows()) + " / " +
+                       std::to_string(kv.rows()) + " rows, expected " + std::to_string(d) + " / " + std::to_string(2 * d));
+    attend(c, q, kv.topRows(d), kv.bottomRows(d), y, ctx, ctx.seq_len, ctx.memory_seq_len, ctx.memory_padding, false);
+  }
+  // Cross-attention's query projection q = W_q x + b_q, (d, x.cols()).
+  void project_queries(const Mat<T>& x, Mat<T>& q) const { project(x, 0, 1, q); }
+  // A memory that is an affine map of tokens f, memory = W f + C (C one column per memory
+  // position, the same for every sequence), has keys and values affine in f too:
+  // [k; v] = A f + E with A = W_kv W (2d, W.cols()) and E = W_kv C + b_kv (2d, C.cols()).
+  // Written into A and E (blocks of the caller's stacked tables); allocates (called once).
+  void fold_memory_map(const Mat<T>& W, const Mat<T>& C, Eigen::Ref<Mat<T>> A, Eigen::Ref<Mat<T>> E) const {
+    const Index d = cfg_.dim;
+    if (W.rows() != d || C.rows() != d || A.rows() != 2 * d || A.cols() != W.cols() || E.rows() != 2 * d || E.cols() != C.cols())
+      throw ShapeError("MultiHeadAttention::fold_memory_map: shapes do not match dim " + std::to_string(d));
+    const auto w_kv = in_w_.value().middleRows(d, 2 * d);
+    A.noalias() = w_kv * W;
+    E.noalias() = w_kv * C;
+    E.colwise() += in_b_.value().col(0).segment(d, 2 * d);
+  }
+
   // Attention probabilities of the last forward, block (b, h): (Lk, Lq).
   auto probabilities(const Cache& c, Index b, Index h, Index Lq) const {
     return c.probs.middleCols((b * cfg_.heads + h) * Lq, Lq);

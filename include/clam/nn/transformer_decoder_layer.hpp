@@ -60,35 +60,38 @@ class TransformerDecoderLayer {
   }
 
   void forward(const Mat<T>& x, const Mat<T>& mem, Mat<T>& y, Cache& c, const Context& ctx) const {
+    const Mat<T>& query_in = self_attention_half(x, c, ctx);
+    ca_.forward_cross(query_in, mem, c.a2, c.ca, ctx);
+    after_cross_attention(c.h1, y, c, ctx);
+  }
+
+  // The layer split at its cross-attention, for a deployed ActPolicyHead that folds its memory
+  // into the keys and values and computes its first layer's constant half once.
+  // self_attention_half: the residual stream after self-attention goes to c.h1; returns the
+  // cross-attention's query input (h1 post-norm, norm2(h1) pre-norm).
+  const Mat<T>& self_attention_half(const Mat<T>& x, Cache& c, const Context& ctx) const {
     if (!cfg_.norm_first) {
       sa_.forward(x, c.a1, c.sa, ctx);
       d1_.forward(c.a1, c.a1d, c.d1, ctx);
       c.s1 = x + c.a1d;
       n1_.forward(c.s1, c.h1, c.n1, ctx);
-      ca_.forward_cross(c.h1, mem, c.a2, c.ca, ctx);
-      d2_.forward(c.a2, c.a2d, c.d2, ctx);
-      c.s2 = c.h1 + c.a2d;
-      n2_.forward(c.s2, c.h2, c.n2, ctx);
-      ff_.forward(c.h2, c.f, c.ff, ctx);
-      d3_.forward(c.f, c.fd, c.d3, ctx);
-      c.s3 = c.h2 + c.fd;
-      n3_.forward(c.s3, y, c.n3, ctx);
-    } else {
-      n1_.forward(x, c.u1, c.n1, ctx);
-      sa_.forward(c.u1, c.a1, c.sa, ctx);
-      d1_.forward(c.a1, c.a1d, c.d1, ctx);
-      c.h1 = x + c.a1d;
-      n2_.forward(c.h1, c.u2, c.n2, ctx);
-      ca_.forward_cross(c.u2, mem, c.a2, c.ca, ctx);
-      d2_.forward(c.a2, c.a2d, c.d2, ctx);
-      c.h2 = c.h1 + c.a2d;
-      n3_.forward(c.h2, c.u3, c.n3, ctx);
-      ff_.forward(c.u3, c.f, c.ff, ctx);
-      d3_.forward(c.f, c.fd, c.d3, ctx);
-      ensure_shape(y, x.rows(), x.cols());
-      y = c.h2 + c.fd;
+      return c.h1;
     }
+    n1_.forward(x, c.u1, c.n1, ctx);
+    sa_.forward(c.u1, c.a1, c.sa, ctx);
+    d1_.forward(c.a1, c.a1d, c.d1, ctx);
+    c.h1 = x + c.a1d;
+    n2_.forward(c.h1, c.u2, c.n2, ctx);
+    return c.u2;
   }
+  // The rest of the layer from that residual stream h1, the projected cross-attention queries q
+  // (cross_attention().project_queries) and the memory's projected keys and values kv (2 dim rows).
+  template <class Q, class KV>
+  void forward_projected(const Mat<T>& h1, const Q& q, const KV& kv, Mat<T>& y, Cache& c, const Context& ctx) const {
+    ca_.forward_cross_projected(q, kv, c.a2, c.ca, ctx);
+    after_cross_attention(h1, y, c, ctx);
+  }
+  const MultiHeadAttention<T>& cross_attention() const { return ca_; }
 
   void backward(const Mat<T>& x, const Mat<T>& mem, const Mat<T>& y, const Mat<T>& dy, Mat<T>* dx, Mat<T>* dmem, Cache& c,
                 const Context& ctx) {
@@ -122,6 +125,26 @@ class TransformerDecoderLayer {
   }
 
  private:
+  // Cross-attention's output c.a2 -> y, given the residual stream h1 it adds to.
+  void after_cross_attention(const Mat<T>& h1, Mat<T>& y, Cache& c, const Context& ctx) const {
+    d2_.forward(c.a2, c.a2d, c.d2, ctx);
+    if (!cfg_.norm_first) {
+      c.s2 = h1 + c.a2d;
+      n2_.forward(c.s2, c.h2, c.n2, ctx);
+      ff_.forward(c.h2, c.f, c.ff, ctx);
+      d3_.forward(c.f, c.fd, c.d3, ctx);
+      c.s3 = c.h2 + c.fd;
+      n3_.forward(c.s3, y, c.n3, ctx);
+    } else {
+      c.h2 = h1 + c.a2d;
+      n3_.forward(c.h2, c.u3, c.n3, ctx);
+      ff_.forward(c.u3, c.f, c.ff, ctx);
+      d3_.forward(c.f, c.fd, c.d3, ctx);
+      ensure_shape(y, h1.rows(), h1.cols());
+      y = c.h2 + c.fd;
+    }
+  }
+
   Config cfg_;
   MultiHeadAttention<T> sa_, ca_;
   FeedForward<T> ff_;
