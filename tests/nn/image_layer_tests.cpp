@@ -318,6 +318,11 @@ TEST_CASE("ActPolicyHead with fixed weights (Context::inference, the folded memo
     const auto& head_cache = std::get<1>(folded.layers);
     CHECK(head_cache.folded);  // the folded path ran (the plain one leaves it unset)
     CHECK_FALSE(std::get<1>(plain.layers).folded);
+    // The folded forward keeps no activations: a backward after it is refused by name.
+    const M x = random_input(in_rows, 1, 50);
+    M y, dy = M::Ones(net.net().out_features(), 1);
+    net.forward(x, y, folded, Context::inference());
+    CHECK(error_of([&] { net.net().backward(x, y, dy, nullptr, folded, Context::eval()); }).find("Context::inference") != std::string::npos);
   };
   H::Config h;
   h.dim = 16;

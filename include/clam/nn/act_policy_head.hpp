@@ -60,7 +60,7 @@ class ActPolicyHead {
     // every layer's keys and values, rows [2 dim i, 2 dim (i + 1)) of kv = kv_weight x + kv_offset
     // for layer i, and the first layer's self-attention half, which sees only the constant queries,
     // computed once (first_h1, first_q: one sample's residual stream and projected queries).
-    bool folded = false;
+    bool folded = false, last_forward_folded = false;  // the latter: backward has nothing to work on
     Mat<T> kv_weight, kv_offset, first_h1, first_q;  // (2 dim layers, in_dim), (2 dim layers, M), (dim, k) x 2
     Mat<T> kv, h1, qp;                                // per call: (2 dim layers, B M), (dim, B k) x 2
   };
@@ -97,7 +97,8 @@ class ActPolicyHead {
   }
 
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
-    if (ctx.fixed_weights && !ctx.training) return forward_folded(x, y, c, ctx);
+    c.last_forward_folded = ctx.fixed_weights && !ctx.training;
+    if (c.last_forward_folded) return forward_folded(x, y, c, ctx);
     const Index M = cfg_.memory_tokens, k = cfg_.chunk, B = samples(x);
     ensure_shape(c.mem, cfg_.dim, x.cols());
     memory_proj_.apply(x, c.mem);
@@ -120,6 +121,9 @@ class ActPolicyHead {
   }
 
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
+    if (c.last_forward_folded)
+      throw ConfigError("ActPolicyHead::backward: the last forward ran with Context::inference (fixed weights), which keeps "
+                        "nothing for a backward pass; run it with Context::train or Context::eval");
     const Index M = cfg_.memory_tokens, k = cfg_.chunk, B = samples(x);
     const std::size_t n = layers_.size();
     const ConstMatMap<T> g(dy.data(), cfg_.out, B * k);
