@@ -154,8 +154,9 @@ class ActPolicyHead {
   // memory, itself affine in the input tokens x: [k; v] = W_kv (W_m x + b_m + P) + b_kv, so
   // (W_kv W_m) and (W_kv (b_m + P) + b_kv) are computed once and each call makes one product of
   // in_dim-wide tokens instead of the memory projection plus a (2 dim x dim) product per layer (the
-  // image policy: 32-wide CNN tokens against 512-wide keys, 10x fewer FLOPs per call). The first
-  // layer's self-attention sees the learned queries only, so its result is computed once too.
+  // image policy: 32-wide CNN tokens against 512-wide keys, 16x fewer FLOPs for the keys and
+  // values, 376 -> 174 MFLOP for the whole act()). The first layer's self-attention sees the
+  // learned queries only, so its result is computed once too.
   void forward_folded(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
     const Index M = cfg_.memory_tokens, k = cfg_.chunk, B = samples(x), d = cfg_.dim;
     const Context dctx = ctx.with_layout(k, M);
