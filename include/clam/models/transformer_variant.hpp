@@ -42,15 +42,6 @@
 namespace clam {
 
 namespace detail {
-// The context the inner layers see: the caller's mode and dropout generator, our token layout.
-inline Context token_context(const Context& ctx, Index seq_len, Index memory_seq_len = 1) {
-  Context c;
-  c.training = ctx.training;
-  c.rng = ctx.rng;
-  c.seq_len = seq_len;
-  c.memory_seq_len = memory_seq_len;
-  return c;
-}
 // Shared validation of the transformer sizes; `who` names the model, the message names the field.
 inline void check_transformer_sizes(const char* who, Index obs_dim, Index context, Index dim, Index heads, Index ff_dim, Index layers,
                                     double dropout, double norm_eps) {
@@ -139,7 +130,7 @@ class TransformerIdm {
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
     check(x);
     const Index L = tokens();
-    const Context ic = detail::token_context(ctx, L);
+    const Context ic = ctx.with_layout(L);
     tok_.forward(x, c.tokens, c.tok, ic);
     enc_.forward(c.tokens, c.h, c.enc, ic);
     ensure_shape(y, cfg_.out, x.cols());
@@ -147,7 +138,7 @@ class TransformerIdm {
   }
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
     const Index L = tokens();
-    const Context ic = detail::token_context(ctx, L);
+    const Context ic = ctx.with_layout(L);
     ensure_shape(c.dh, cfg_.dim, c.h.cols());
     c.dh.setZero();  // only the summary token feeds the head
     head_.backward(detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L), dy, detail::token_of<T>(c.dh, L - 1, L));
@@ -225,7 +216,7 @@ class TransformerFdm {
   void forward(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
     check(x);
     const Index L = tokens(), B = x.cols();
-    const Context ic = detail::token_context(ctx, L, 1);
+    const Context ic = ctx.with_layout(L, 1);
     ensure_shape(c.frames, frame_rows(), B);
     c.frames = x.topRows(frame_rows());
     ensure_shape(c.z, cfg_.latent_dim, B);
@@ -239,7 +230,7 @@ class TransformerFdm {
   }
   void backward(const Mat<T>& x, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
     const Index L = tokens(), B = x.cols();
-    const Context ic = detail::token_context(ctx, L, 1);
+    const Context ic = ctx.with_layout(L, 1);
     ensure_shape(c.dh, cfg_.dim, c.h.cols());
     c.dh.setZero();  // only the query token feeds the head
     head_.backward(detail::token_of<T>(static_cast<const Mat<T>&>(c.h), L - 1, L), dy, detail::token_of<T>(c.dh, L - 1, L));
