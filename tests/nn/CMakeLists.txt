@@ -17,6 +17,12 @@ if(CLAM_COMPILER_HAS_MARCH_NATIVE)
   # GCC 12 warns -Wmaybe-uninitialized inside Eigen's AVX-512 gemm_pack_lhs (a false positive).
   target_compile_options(test_nn_conv_kernels_native PRIVATE -march=native -Wno-maybe-uninitialized)
 endif()
+# The short-sequence attention core (nn/attention_core.hpp), likewise at both SIMD widths.
+clam_add_test(test_nn_attention_core attention_core_tests.cpp)
+if(CLAM_COMPILER_HAS_MARCH_NATIVE)
+  clam_add_test(test_nn_attention_core_native attention_core_tests.cpp)
+  target_compile_options(test_nn_attention_core_native PRIVATE -march=native -Wno-maybe-uninitialized)
+endif()
 # Conv2d's chunks on OpenMP threads (clam::clam never adds -fopenmp; a consumer's build may).
 find_package(OpenMP COMPONENTS CXX)
 if(OpenMP_CXX_FOUND)

@@ -13,6 +13,7 @@
 #include "../core/layer.hpp"
 #include "../core/phase_timer.hpp"
 #include "../core/row_sums.hpp"
+#include "attention_core.hpp"
 #include "dropout.hpp"
 #include "linear.hpp"
 
@@ -36,6 +37,7 @@ class MultiHeadAttention {
     Mat<T> drop;      // dropout mask on probs (empty if none)
     Mat<T> heads;     // concatenated head outputs (d, Nq), input of out_proj
     Mat<T> dheads, d_x_proj, d_mem_proj, scores, tmp;  // backward scratch
+    Mat<T> packed;  // short sequences (attention_core.hpp): one block's keys or values across the lanes
   };
 
   explicit MultiHeadAttention(const Config& c)
@@ -170,6 +172,16 @@ class MultiHeadAttention {
     }
   }
 
+  // Sequence b, head h of q, k, v for the short-sequence core: pointers to its first columns.
+  template <class Q, class K, class V>
+  static typename detail::AttentionCore<T>::Block block(const Q& q, const K& k, const V& v, Index h, Index b, Index dh, Index Lq,
+                                                        Index Lk) {
+    static_assert(Q::InnerStrideAtCompileTime == 1 && K::InnerStrideAtCompileTime == 1 && V::InnerStrideAtCompileTime == 1,
+                  "the attention core reads head columns as contiguous values");
+    return {q.data() + h * dh + b * Lq * q.outerStride(), q.outerStride(), k.data() + h * dh + b * Lk * k.outerStride(), k.outerStride(),
+            v.data() + h * dh + b * Lk * v.outerStride(), v.outerStride(), dh, Lq, Lk};
+  }
+
   static void check_layout(Index n, Index L, const char* what) {
     if (L <= 0 || n % L != 0)
       throw ShapeError(std::string("MultiHeadAttention: ") + what + " sequence length " + std::to_string(L) +
@@ -199,6 +211,23 @@ class MultiHeadAttention {
     }
     const T ninf = -std::numeric_limits<T>::infinity();
     CLAM_PHASE("attention core fwd");
+    using Core = detail::AttentionCore<T>;
+    if (Core::applies(dh, Lk)) {
+      ensure_shape(c.packed, Core::packed_size(dh, Lk), 1);
+      for (Index b = 0; b < B; ++b)
+        for (Index h = 0; h < H; ++h) {
+          T* D = nullptr;
+          if (use_drop) {
+            D = c.drop.data() + (b * H + h) * Lq * Lk;
+            detail::fill_dropout_mask(*ctx.rng, D, Lk * Lq, cfg_.dropout, T(1.0 / (1.0 - cfg_.dropout)));
+          }
+          Core::forward(block(q, k, v, h, b, dh, Lq, Lk), scale, causal, pad ? pad->data() + b * Lk : nullptr,
+                        c.probs.data() + (b * H + h) * Lq * Lk, D, &c.heads(h * dh, b * Lq), c.heads.outerStride(), c.packed.data());
+        }
+      typename Linear<T>::Cache lc;
+      out_.forward(c.heads, y, lc, ctx);
+      return;
+    }
     for (Index b = 0; b < B; ++b)
       for (Index h = 0; h < H; ++h) {
         auto P = c.probs.middleCols((b * H + h) * Lq, Lq);
@@ -243,6 +272,20 @@ class MultiHeadAttention {
     ensure_shape(c.scores, Lk, Lq);
     const bool use_drop = c.drop.size() > 0;
     CLAM_PHASE("attention core bwd");
+    using Core = detail::AttentionCore<T>;
+    if (Core::applies(dh, Lk)) {
+      ensure_shape(c.packed, Core::packed_size(dh, Lk), 1);
+      ensure_shape(c.scores, Core::padded_keys(Lk), Lq);
+      for (Index b = 0; b < B; ++b)
+        for (Index h = 0; h < H; ++h) {
+          const Index off = (b * H + h) * Lq * Lk;
+          Core::backward(block(q, k, v, h, b, dh, Lq, Lk), scale, c.probs.data() + off, use_drop ? c.drop.data() + off : nullptr,
+                         &c.dheads(h * dh, b * Lq), c.dheads.outerStride(), &dq.coeffRef(h * dh, b * Lq), dq.outerStride(),
+                         &dk.coeffRef(h * dh, b * Lk), dk.outerStride(), &dv.coeffRef(h * dh, b * Lk), dv.outerStride(), c.packed.data(),
+                         c.scores.data());
+        }
+      return;
+    }
     for (Index b = 0; b < B; ++b)
       for (Index h = 0; h < H; ++h) {
         const auto P = c.probs.middleCols((b * H + h) * Lq, Lq);

@@ -69,6 +69,26 @@ class Dropout : public NoParameters {
     detail::fill_dropout_mask(*ctx.rng, c.mask.data(), c.mask.size(), cfg_.p, scale);
     y.array() = x.array() * c.mask.array();
   }
+  // forward() without the copy where nothing is dropped (evaluation, p = 0): returns the output,
+  // y (written) when it drops, else x itself. The owner keeps using what it returned.
+  const Mat<T>& apply(const Mat<T>& x, Mat<T>& y, Cache& c, const Context& ctx) const {
+    if (ctx.training && cfg_.p > 0.0) {
+      forward(x, y, c, ctx);
+      return y;
+    }
+    c.mask.resize(0, 0);
+    return x;
+  }
+  // backward() of apply(): dx (written) when the last forward dropped, else dy itself.
+  const Mat<T>& apply_backward(const Mat<T>& dy, Mat<T>& dx, const Cache& c) const {
+    if (!dropped(c)) return dy;
+    CLAM_PHASE("dropout");
+    ensure_shape(dx, dy.rows(), dy.cols());
+    dx.array() = dy.array() * c.mask.array();
+    return dx;
+  }
+  static bool dropped(const Cache& c) { return c.mask.size() > 0; }
+
   void backward(const Mat<T>&, const Mat<T>&, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context&) {
     CLAM_PHASE("dropout");
     if (!dx) return;

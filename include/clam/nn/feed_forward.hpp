@@ -20,7 +20,7 @@ class FeedForward {
     double dropout = 0.0;
   };
   struct Cache {
-    Mat<T> h, a, ad;  // linear1 output, activation output, after dropout
+    Mat<T> h, a, ad;  // linear1 output, activation output, after dropout (only when it drops)
     Mat<T> dh, da;
     typename Dropout<T>::Cache drop;
   };
@@ -58,24 +58,27 @@ class FeedForward {
         gelu_.forward(c.h, c.a, ac, ctx);
       }
     }
-    drop_.forward(c.a, c.ad, c.drop, ctx);
-    l2_.forward(c.ad, y, lc, ctx);
+    l2_.forward(drop_.apply(c.a, c.ad, c.drop, ctx), y, lc, ctx);  // c.a itself when nothing is dropped
   }
   void backward(const Mat<T>& x, const Mat<T>& y, const Mat<T>& dy, Mat<T>* dx, Cache& c, const Context& ctx) {
     typename Linear<T>::Cache lc;
-    l2_.backward(c.ad, y, dy, &c.da, lc, ctx);
-    drop_.backward(c.a, c.ad, c.da, &c.dh, c.drop, ctx);  // dh temporarily holds d(activation output)
+    const bool dropped = Dropout<T>::dropped(c.drop);
+    l2_.backward(dropped ? c.ad : c.a, y, dy, &c.da, lc, ctx);
+    // d(activation output) in da, or in dh when dropout scaled it; the activation's gradient in the other
+    if (dropped) drop_.backward(c.a, c.ad, c.da, &c.dh, c.drop, ctx);
+    Mat<T>& g = dropped ? c.dh : c.da;
+    Mat<T>& dpre = dropped ? c.da : c.dh;
     {
       CLAM_PHASE("activation bwd");
       if (cfg_.activation == FfnActivation::relu) {
         typename Relu<T>::Cache ac;
-        relu_.backward(c.h, c.a, c.dh, &c.da, ac, ctx);
+        relu_.backward(c.h, c.a, g, &dpre, ac, ctx);
       } else {
         typename Gelu<T>::Cache ac;
-        gelu_.backward(c.h, c.a, c.dh, &c.da, ac, ctx);
+        gelu_.backward(c.h, c.a, g, &dpre, ac, ctx);
       }
     }
-    l1_.backward(x, c.h, c.da, dx, lc, ctx);
+    l1_.backward(x, c.h, dpre, dx, lc, ctx);
   }
 
  private:

@@ -28,7 +28,7 @@ class NormedResidual {
     typename LayerNorm<T>::Cache norm;
     typename Dropout<T>::Cache drop;
     Mat<T> u;         // pre-norm: norm(x), the sublayer's input
-    Mat<T> f, fd, s;  // sublayer output, after dropout, post-norm sum x + fd
+    Mat<T> f, fd, s;  // sublayer output, after dropout (only when it drops), post-norm sum x + fd
     Mat<T> g, df, din;
   };
 
@@ -42,14 +42,14 @@ class NormedResidual {
     if (cfg_.norm_first) {
       norm_.forward(x, c.u, c.norm, ctx);
       sublayer(static_cast<const Mat<T>&>(c.u), c.f);
-      drop_.forward(c.f, c.fd, c.drop, ctx);
+      const Mat<T>& fd = drop_.apply(c.f, c.fd, c.drop, ctx);  // c.f itself when nothing is dropped
       ensure_shape(y, x.rows(), x.cols());
-      y = x + c.fd;
+      y = x + fd;
     } else {
       sublayer(x, c.f);
-      drop_.forward(c.f, c.fd, c.drop, ctx);
+      const Mat<T>& fd = drop_.apply(c.f, c.fd, c.drop, ctx);
       ensure_shape(c.s, x.rows(), x.cols());
-      c.s = x + c.fd;
+      c.s = x + fd;
       norm_.forward(c.s, y, c.norm, ctx);
     }
   }
@@ -57,15 +57,15 @@ class NormedResidual {
   template <class G>
   void backward(const Mat<T>& x, const Mat<T>& y, const Mat<T>& dy, Mat<T>& dx, Cache& c, const Context& ctx, G&& sublayer_backward) {
     if (cfg_.norm_first) {
-      drop_.backward(c.f, c.fd, dy, &c.df, c.drop, ctx);
-      sublayer_backward(static_cast<const Mat<T>&>(c.u), static_cast<const Mat<T>&>(c.f), static_cast<const Mat<T>&>(c.df), c.din);
+      const Mat<T>& df = drop_.apply_backward(dy, c.df, c.drop);
+      sublayer_backward(static_cast<const Mat<T>&>(c.u), static_cast<const Mat<T>&>(c.f), df, c.din);
       norm_.backward(x, c.u, c.din, &c.g, c.norm, ctx);
       ensure_shape(dx, x.rows(), x.cols());
       dx = dy + c.g;
     } else {
       norm_.backward(c.s, y, dy, &c.g, c.norm, ctx);  // dL/d(x + fd)
-      drop_.backward(c.f, c.fd, c.g, &c.df, c.drop, ctx);
-      sublayer_backward(x, static_cast<const Mat<T>&>(c.f), static_cast<const Mat<T>&>(c.df), c.din);
+      const Mat<T>& df = drop_.apply_backward(c.g, c.df, c.drop);
+      sublayer_backward(x, static_cast<const Mat<T>&>(c.f), df, c.din);
       ensure_shape(dx, x.rows(), x.cols());
       dx = c.g + c.din;
     }
