@@ -308,7 +308,14 @@ struct AttentionCore {
     }
     for (Index i0 = 0; i0 < Lkp; i0 += kLanes)
       for (Index c0 = 0; c0 < dh; c0 += kLanes) {
+#if defined(__GNUC__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wignored-attributes"  // a SIMD vector type as template argument, as in Eigen's kernels
+#endif
         PacketBlock<Packet, kLanes> tile;
+#if defined(__GNUC__)
+#pragma GCC diagnostic pop
+#endif
         for (Index r = 0; r < kLanes; ++r) tile.packet[r] = i0 + r < n ? pmul(sc, ploadu<Packet>(x + (i0 + r) * xs + c0)) : pzero(sc);
         ptranspose(tile);
         for (Index r = 0; r < kLanes; ++r) pstoreu(packed + (c0 + r) * Lkp + i0, tile.packet[r]);
