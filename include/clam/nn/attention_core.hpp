@@ -102,25 +102,32 @@ struct AttentionCore {
     const T ninf = -std::numeric_limits<T>::infinity();
     for (Index i = 0; i < Lkp; ++i) bias[i] = (i < Lk && !(key_pad && key_pad[i])) ? T(0) : ninf;
     alignas(64) T col[2][kMaxPackets * kLanes];
-    Packet s[2][NP ? NP : kMaxPackets];
     for (Index j0 = 0; j0 < a.Lq; j0 += 2) {
-      const Index nq = std::min<Index>(2, a.Lq - j0);  // two queries at a time: twice the independent chains
-      for (Index t = 0; t < 2; ++t)
-        for (Index p = 0; p < np; ++p) s[t][p] = pload<Packet>(bias + p * kLanes);
+      const Index nq = std::min<Index>(2, a.Lq - j0);
       const T* q0 = a.q + j0 * a.qs;
-      const T* q1 = nq > 1 ? q0 + a.qs : q0;
-      for (Index c = 0; c < dh; ++c) {
-        const Packet b0 = pset1<Packet>(q0[c]), b1 = pset1<Packet>(q1[c]);
-        const T* kc = packed + c * Lkp;
-        for (Index p = 0; p < np; ++p) {
-          const Packet kp = ploadu<Packet>(kc + p * kLanes);
-          s[0][p] = pmadd(b0, kp, s[0][p]);
-          s[1][p] = pmadd(b1, kp, s[1][p]);
-        }
-      }
-      for (Index p = 0; p < np; ++p) pstore(col[0] + p * kLanes, s[0][p]), pstore(col[1] + p * kLanes, s[1][p]);
+      lane_products<NP>(q0, nq > 1 ? q0 + a.qs : q0, dh, packed, np, bias, col[0], col[1]);  // the scores, -inf where masked
       for (Index t = 0; t < nq; ++t) softmax_column<NP>(col[t], j0 + t, Lk, np, causal, drop, probs, a, out, os);
     }
+  }
+
+  // out_t = init + sum_c x_t[c] * (row c of packed), t = 0, 1, lanes over keys (np packets; init
+  // null: zeros): two columns at a time, twice the independent chains
+  template <int NP>
+  static void lane_products(const T* x0, const T* x1, Index dh, const T* packed, Index np_runtime, const T* init, T* out0, T* out1) {
+    using namespace Eigen::internal;
+    const Index np = NP ? NP : np_runtime, Lkp = np * kLanes;
+    Packet s0[NP ? NP : kMaxPackets], s1[NP ? NP : kMaxPackets];
+    for (Index p = 0; p < np; ++p) s0[p] = s1[p] = init ? pload<Packet>(init + p * kLanes) : pset1<Packet>(T(0));
+    for (Index c = 0; c < dh; ++c) {
+      const Packet b0 = pset1<Packet>(x0[c]), b1 = pset1<Packet>(x1[c]);
+      const T* row = packed + c * Lkp;
+      for (Index p = 0; p < np; ++p) {
+        const Packet k = ploadu<Packet>(row + p * kLanes);
+        s0[p] = pmadd(b0, k, s0[p]);
+        s1[p] = pmadd(b1, k, s1[p]);
+      }
+    }
+    for (Index p = 0; p < np; ++p) pstore(out0 + p * kLanes, s0[p]), pstore(out1 + p * kLanes, s1[p]);
   }
 
   // Column j's scores in col (Lkp values, -inf where masked) -> its probabilities, then the output column.
@@ -167,24 +174,11 @@ struct AttentionCore {
     pack_lanes(a.v, a.vs, dh, Lk, T(1), packed);
     alignas(64) T pcol[kMaxPackets * kLanes], gcol[2][kMaxPackets * kLanes];
     for (Index i = Lk; i < Lkp; ++i) pcol[i] = T(0);  // P is 0 past Lk, so is scale * dS
-    Packet g[2][NP ? NP : kMaxPackets];
     const Packet sc = pset1<Packet>(scale);
     for (Index j0 = 0; j0 < Lq; j0 += 2) {
       const Index nq = std::min<Index>(2, Lq - j0);
       const T* g0 = dout + j0 * dos;
-      const T* g1 = nq > 1 ? g0 + dos : g0;
-      for (Index t = 0; t < 2; ++t)
-        for (Index p = 0; p < np; ++p) g[t][p] = pzero(sc);
-      for (Index c = 0; c < dh; ++c) {  // g = V^T dO_j, lanes over keys
-        const Packet b0 = pset1<Packet>(g0[c]), b1 = pset1<Packet>(g1[c]);
-        const T* vc = packed + c * Lkp;
-        for (Index p = 0; p < np; ++p) {
-          const Packet vp = ploadu<Packet>(vc + p * kLanes);
-          g[0][p] = pmadd(b0, vp, g[0][p]);
-          g[1][p] = pmadd(b1, vp, g[1][p]);
-        }
-      }
-      for (Index p = 0; p < np; ++p) pstore(gcol[0] + p * kLanes, g[0][p]), pstore(gcol[1] + p * kLanes, g[1][p]);
+      lane_products<NP>(g0, nq > 1 ? g0 + dos : g0, dh, packed, np, nullptr, gcol[0], gcol[1]);  // V^T dO_j
       for (Index t = 0; t < nq; ++t) {
         const Index j = j0 + t;
         for (Index i = 0; i < Lk; ++i) pcol[i] = probs[j * Lk + i];
