@@ -269,7 +269,6 @@ class MultiHeadAttention {
     out_.backward(c.heads, dy, dy, &c.dheads, lc, ctx);
     const Index B = q.cols() / Lq, H = cfg_.heads, dh = cfg_.dim / H;
     const T scale = T(1) / std::sqrt(T(dh));
-    ensure_shape(c.scores, Lk, Lq);
     const bool use_drop = c.drop.size() > 0;
     CLAM_PHASE("attention core bwd");
     using Core = detail::AttentionCore<T>;
@@ -286,6 +285,7 @@ class MultiHeadAttention {
         }
       return;
     }
+    ensure_shape(c.scores, Lk, Lq);
     for (Index b = 0; b < B; ++b)
       for (Index h = 0; h < H; ++h) {
         const auto P = c.probs.middleCols((b * H + h) * Lq, Lq);
