@@ -206,57 +206,50 @@ class MultiHeadAttention {
     if (use_drop) {
       if (!ctx.rng) throw ConfigError("MultiHeadAttention: dropout in training needs Context::rng");
       ensure_shape(c.drop, Lk, Lq * H * B);
+      // the whole mask at once: the stream of one draw per block in (b, h) order, as its blocks are contiguous
+      detail::fill_dropout_mask(*ctx.rng, c.drop.data(), c.drop.size(), cfg_.dropout, T(1.0 / (1.0 - cfg_.dropout)));
     } else {
       c.drop.resize(0, 0);
     }
-    const T ninf = -std::numeric_limits<T>::infinity();
     CLAM_PHASE("attention core fwd");
     using Core = detail::AttentionCore<T>;
     if (Core::applies(dh, Lk)) {
       ensure_shape(c.packed, Core::packed_size(dh, Lk), 1);
       for (Index b = 0; b < B; ++b)
         for (Index h = 0; h < H; ++h) {
-          T* D = nullptr;
+          const Index off = (b * H + h) * Lq * Lk;
+          Core::forward(block(q, k, v, h, b, dh, Lq, Lk), scale, causal, pad ? pad->data() + b * Lk : nullptr, c.probs.data() + off,
+                        use_drop ? c.drop.data() + off : nullptr, &c.heads(h * dh, b * Lq), c.heads.outerStride(), c.packed.data());
+        }
+    } else {
+      const T ninf = -std::numeric_limits<T>::infinity();
+      for (Index b = 0; b < B; ++b)
+        for (Index h = 0; h < H; ++h) {
+          auto P = c.probs.middleCols((b * H + h) * Lq, Lq);
+          // Product first, then scale in place: `(A * B) * s` would evaluate A * B into a heap temporary.
+          P.noalias() = k.block(h * dh, b * Lk, dh, Lk).transpose() * q.block(h * dh, b * Lq, dh, Lq);
+          P *= scale;
+          for (Index j = 0; j < Lq; ++j) {
+            auto col = P.col(j);
+            for (Index i = 0; i < Lk; ++i)
+              if ((causal && i > j) || (pad && (*pad)(i, b))) col(i) = ninf;
+            const T m = col.maxCoeff();
+            if (m == ninf) {  // every key masked
+              col.setZero();
+              continue;
+            }
+            col.array() = (col.array() - m).exp();
+            col /= col.sum();
+          }
           if (use_drop) {
-            D = c.drop.data() + (b * H + h) * Lq * Lk;
-            detail::fill_dropout_mask(*ctx.rng, D, Lk * Lq, cfg_.dropout, T(1.0 / (1.0 - cfg_.dropout)));
+            ensure_shape(c.tmp, Lk, Lq);  // an expression operand would make the product allocate a temporary
+            c.tmp = P.cwiseProduct(c.drop.middleCols((b * H + h) * Lq, Lq));
+            c.heads.block(h * dh, b * Lq, dh, Lq).noalias() = v.block(h * dh, b * Lk, dh, Lk) * c.tmp;
+          } else {
+            c.heads.block(h * dh, b * Lq, dh, Lq).noalias() = v.block(h * dh, b * Lk, dh, Lk) * P;
           }
-          Core::forward(block(q, k, v, h, b, dh, Lq, Lk), scale, causal, pad ? pad->data() + b * Lk : nullptr,
-                        c.probs.data() + (b * H + h) * Lq * Lk, D, &c.heads(h * dh, b * Lq), c.heads.outerStride(), c.packed.data());
         }
-      typename Linear<T>::Cache lc;
-      out_.forward(c.heads, y, lc, ctx);
-      return;
     }
-    for (Index b = 0; b < B; ++b)
-      for (Index h = 0; h < H; ++h) {
-        auto P = c.probs.middleCols((b * H + h) * Lq, Lq);
-        // Product first, then scale in place: `(A * B) * s` would evaluate A * B into a heap temporary.
-        P.noalias() = k.block(h * dh, b * Lk, dh, Lk).transpose() * q.block(h * dh, b * Lq, dh, Lq);
-        P *= scale;
-        for (Index j = 0; j < Lq; ++j) {
-          auto col = P.col(j);
-          for (Index i = 0; i < Lk; ++i)
-            if ((causal && i > j) || (pad && (*pad)(i, b))) col(i) = ninf;
-          const T m = col.maxCoeff();
-          if (m == ninf) {  // every key masked
-            col.setZero();
-            continue;
-          }
-          col.array() = (col.array() - m).exp();
-          col /= col.sum();
-        }
-        if (use_drop) {
-          auto D = c.drop.middleCols((b * H + h) * Lq, Lq);
-          const T keep = T(1.0 / (1.0 - cfg_.dropout));
-          detail::fill_dropout_mask(*ctx.rng, D.data(), Lk * Lq, cfg_.dropout, keep);  // D is contiguous, column by column
-          ensure_shape(c.tmp, Lk, Lq);  // an expression operand would make the product allocate a temporary
-          c.tmp = P.cwiseProduct(D);
-          c.heads.block(h * dh, b * Lq, dh, Lq).noalias() = v.block(h * dh, b * Lk, dh, Lk) * c.tmp;
-        } else {
-          c.heads.block(h * dh, b * Lq, dh, Lq).noalias() = v.block(h * dh, b * Lk, dh, Lk) * P;
-        }
-      }
     typename Linear<T>::Cache lc;
     out_.forward(c.heads, y, lc, ctx);
   }

@@ -106,7 +106,7 @@ struct AttentionCore {
       const Index nq = std::min<Index>(2, a.Lq - j0);
       const T* q0 = a.q + j0 * a.qs;
       lane_products<NP>(q0, nq > 1 ? q0 + a.qs : q0, dh, packed, np, bias, col[0], col[1]);  // the scores, -inf where masked
-      for (Index t = 0; t < nq; ++t) softmax_column<NP>(col[t], j0 + t, Lk, np, causal, drop, probs, a, out, os);
+      for (Index t = 0; t < nq; ++t) softmax_column<NP>(col[t], j0 + t, np, causal, drop, probs, a, out, os);
     }
   }
 
@@ -132,10 +132,9 @@ struct AttentionCore {
 
   // Column j's scores in col (Lkp values, -inf where masked) -> its probabilities, then the output column.
   template <int NP>
-  static void softmax_column(T* col, Index j, Index Lk, Index np_runtime, bool causal, const T* drop, T* probs, const Block& a, T* out,
-                             Index os) {
+  static void softmax_column(T* col, Index j, Index np_runtime, bool causal, const T* drop, T* probs, const Block& a, T* out, Index os) {
     using namespace Eigen::internal;
-    const Index np = NP ? NP : np_runtime, Lkp = np * kLanes;
+    const Index Lk = a.Lk, np = NP ? NP : np_runtime, Lkp = np * kLanes;
     const T ninf = -std::numeric_limits<T>::infinity();
     if (causal)  // keys after the query
       for (Index i = j + 1; i < Lkp; ++i) col[i] = ninf;

@@ -64,9 +64,8 @@ class FeedForward {
     typename Linear<T>::Cache lc;
     const bool dropped = Dropout<T>::dropped(c.drop);
     l2_.backward(dropped ? c.ad : c.a, y, dy, &c.da, lc, ctx);
-    // d(activation output) in da, or in dh when dropout scaled it; the activation's gradient in the other
-    if (dropped) drop_.backward(c.a, c.ad, c.da, &c.dh, c.drop, ctx);
-    Mat<T>& g = dropped ? c.dh : c.da;
+    // d(activation output): da itself, or dh when dropout scaled it; the activation's gradient goes to the other
+    const Mat<T>& g = drop_.apply_backward(c.da, c.dh, c.drop);
     Mat<T>& dpre = dropped ? c.da : c.dh;
     {
       CLAM_PHASE("activation bwd");
